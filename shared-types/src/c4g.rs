@@ -1,0 +1,1 @@
+//! C4G Open packets.

@@ -1,0 +1,39 @@
+//! The one clock of monocatch: CLOCK_MONOTONIC in nanoseconds, shared by every process on the
+//! machine. Only process `main`s read it; library code takes the time as an argument.
+
+use nix::time::{ClockId, ClockNanosleepFlags, clock_gettime, clock_nanosleep};
+
+/// Now, on CLOCK_MONOTONIC (ns).
+pub fn monotonic_nanos() -> u64 {
+    // CLOCK_MONOTONIC cannot fail on Linux; a zero would only make a stamp obviously wrong.
+    clock_gettime(ClockId::CLOCK_MONOTONIC)
+        .map(|t| t.tv_sec() as u64 * 1_000_000_000 + t.tv_nsec() as u64)
+        .unwrap_or(0)
+}
+
+/// Sleeps until the absolute CLOCK_MONOTONIC time `deadline_nanos`, so a periodic loop keeps
+/// its period however long each iteration took (no drift from relative sleeps).
+pub fn sleep_until_nanos(deadline_nanos: u64) {
+    let deadline = nix::sys::time::TimeSpec::new(
+        (deadline_nanos / 1_000_000_000) as i64,
+        (deadline_nanos % 1_000_000_000) as i64,
+    );
+    // EINTR just ends the sleep early; callers re-check their deadline.
+    let _ = clock_nanosleep(
+        ClockId::CLOCK_MONOTONIC,
+        ClockNanosleepFlags::TIMER_ABSTIME,
+        &deadline,
+    );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sleeping_until_a_deadline_wakes_at_or_after_it() {
+        let deadline = monotonic_nanos() + 2_000_000;
+        sleep_until_nanos(deadline);
+        assert!(monotonic_nanos() >= deadline);
+    }
+}

@@ -1,0 +1,141 @@
+//! Support for the end-to-end tests: find the built process binaries, start them in a bus domain
+//! of their own (so tests run side by side without sharing services), read their output, and
+//! never leave one running.
+
+use std::io::{BufRead, BufReader};
+use std::path::PathBuf;
+use std::process::{Child, ChildStdout, Command, ExitStatus, Stdio};
+use std::sync::mpsc::{Receiver, channel};
+use std::time::{Duration, Instant};
+
+/// Generous: the tests must pass on a loaded two-core machine; they assert outcomes, not timing.
+pub const TIMEOUT: Duration = Duration::from_secs(120);
+
+/// A bus domain no other test or process uses.
+pub fn unique_domain(test: &str) -> String {
+    format!("mct-{test}-{}", std::process::id())
+}
+
+/// The path of a workspace binary, built by `cargo test --workspace` next to the test binary.
+pub fn binary(name: &str) -> PathBuf {
+    // The test executable lives in target/<profile>/deps/.
+    let exe = std::env::current_exe().expect("the test knows its own path");
+    let profile_dir = exe
+        .parent()
+        .and_then(|deps| deps.parent())
+        .expect("the test binary lives in target/<profile>/deps");
+    let path = profile_dir.join(name);
+    assert!(
+        path.exists(),
+        "{} is missing: run the tests with `cargo test --workspace` so every binary is built",
+        path.display()
+    );
+    path
+}
+
+/// A process started by a test; killed when dropped so a failing test leaves nothing behind.
+pub struct Process {
+    child: Child,
+    lines: Option<Receiver<String>>,
+    name: String,
+}
+
+impl Process {
+    /// Starts workspace binary `name` with `args` in bus domain `domain`.
+    pub fn start(name: &str, domain: &str, args: &[&str]) -> Self {
+        let mut child = Command::new(binary(name))
+            .args(args)
+            .env("MONOCATCH_DOMAIN", domain)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .unwrap_or_else(|e| panic!("cannot start {name}: {e}"));
+        let stdout = child.stdout.take().expect("stdout is piped");
+        Self {
+            child,
+            lines: Some(forward_lines(stdout)),
+            name: name.to_owned(),
+        }
+    }
+
+    /// Waits for an output line that contains `needle` and returns it; panics after
+    /// [`TIMEOUT`] or if the process ends first.
+    pub fn wait_for_line(&mut self, needle: &str) -> String {
+        let lines = self.lines.as_ref().expect("stdout is read");
+        let deadline = Instant::now() + TIMEOUT;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match lines.recv_timeout(left) {
+                Ok(line) if line.contains(needle) => return line,
+                Ok(_) => {}
+                Err(e) => panic!("{} printed no line with {needle:?}: {e}", self.name),
+            }
+        }
+    }
+
+    /// Waits for the process to exit (panics after [`TIMEOUT`]) and returns its status and the
+    /// output lines not read yet.
+    pub fn wait(mut self) -> (ExitStatus, Vec<String>) {
+        let deadline = Instant::now() + TIMEOUT;
+        let status = loop {
+            if let Some(status) = self.child.try_wait().expect("try_wait") {
+                break status;
+            }
+            assert!(
+                Instant::now() < deadline,
+                "{} did not exit within {TIMEOUT:?}",
+                self.name
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        let rest = self
+            .lines
+            .take()
+            .map_or_else(Vec::new, |lines| lines.iter().collect());
+        (status, rest)
+    }
+
+    /// Sends SIGKILL and reaps the process, as a crash would end it.
+    pub fn kill(mut self) {
+        self.child.kill().expect("SIGKILL");
+        self.child.wait().expect("reap");
+    }
+
+    /// Sends SIGTERM, asking for an orderly stop.
+    pub fn terminate(&self) {
+        let pid = nix::unistd::Pid::from_raw(self.child.id() as i32);
+        nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM).expect("SIGTERM");
+    }
+}
+
+impl Drop for Process {
+    fn drop(&mut self) {
+        if let Ok(None) = self.child.try_wait() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+fn forward_lines(stdout: ChildStdout) -> Receiver<String> {
+    let (sender, receiver) = channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+            if sender.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    receiver
+}
+
+/// The JSON summary line among a process's output lines.
+pub fn json_summary(lines: &[String]) -> serde_json::Value {
+    let line = lines
+        .iter()
+        .rev()
+        .find(|line| line.starts_with('{'))
+        .unwrap_or_else(|| panic!("no JSON summary in {lines:?}"));
+    serde_json::from_str(line).unwrap_or_else(|e| panic!("bad summary {line}: {e}"))
+}
