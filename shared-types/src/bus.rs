@@ -494,3 +494,175 @@ impl FileDescriptorBased for FrameSubscriber {
 }
 
 impl SynchronousMultiplexing for FrameSubscriber {}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::messages::{
+        ESTIMATE_FINAL, FrameHeader, GripperAction, MotionClass, PixelFormat, Stage,
+    };
+    use crate::services::{DETECTIONS, ESTIMATES, GRIPPER, ROBOT_STATE};
+
+    const WAIT: Duration = Duration::from_secs(5);
+
+    fn bus(test: &str) -> Bus {
+        Bus::open(&format!("mct-unit-{test}-{}", std::process::id()), test).unwrap()
+    }
+
+    fn round_trip<T: Message + PartialEq>(bus: &Bus, topic: &Topic<T>, message: T) {
+        let subscriber = bus.subscriber(topic, 4).unwrap();
+        let publisher = bus.publisher(topic).unwrap();
+        publisher.publish(&message).unwrap();
+        assert_eq!(
+            subscriber.wait(WAIT).unwrap(),
+            Some(message),
+            "{}",
+            topic.name
+        );
+        assert_eq!(subscriber.receive().unwrap(), None);
+    }
+
+    #[test]
+    fn every_message_type_round_trips_through_its_service() {
+        let bus = bus("roundtrip");
+        let mut trace = crate::messages::Trace {
+            exposure_end_nanos: 11,
+            ..Default::default()
+        };
+        trace.mark_emitted(Stage::Detector, 12);
+
+        let mut detection = Detection {
+            frame_sequence: 3,
+            circle_count: 1,
+            trace,
+            ..Default::default()
+        };
+        detection.circles[0].centre_x_px = 100.25;
+        round_trip(&bus, &DETECTIONS, detection);
+
+        let mut estimate = BallEstimate {
+            sequence: 4,
+            p0_in_world_m: [6.0, 0.1, 1.5],
+            motion_class: MotionClass::Bouncing as u32,
+            flags: ESTIMATE_FINAL,
+            trace,
+            ..Default::default()
+        };
+        estimate.p0_v0_covariance[5][4] = 0.5;
+        round_trip(&bus, &ESTIMATES, estimate);
+
+        let state = RobotState {
+            cycle: 9,
+            joint_positions: [0.1, -0.2, 0.3, -0.4, 0.5, -0.6, 0.7],
+            world_from_camera_rotation_xyzw: [0.0, 0.0, 0.0, 1.0],
+            trace,
+            ..Default::default()
+        };
+        round_trip(&bus, &ROBOT_STATE, state);
+
+        let command = GripperCommand {
+            stamp_nanos: 77,
+            action: GripperAction::Close as u32,
+            trace,
+            ..Default::default()
+        };
+        round_trip(&bus, &GRIPPER, command);
+    }
+
+    #[test]
+    fn frames_round_trip_with_header_and_every_pixel() {
+        let bus = bus("frames");
+        let subscriber = bus.frame_subscriber(2).unwrap();
+        let publisher = bus.frame_publisher(16).unwrap();
+        let header = FrameHeader {
+            sequence: 5,
+            width: 7,
+            height: 3,
+            stride_bytes: 8,
+            pixel_format: PixelFormat::Mono8 as u32,
+            ..FrameHeader::default()
+        };
+        // Larger than the first guess of 16 bytes: the publisher grows its memory.
+        publisher
+            .publish(
+                header,
+                |pixels| {
+                    for (i, pixel) in pixels.iter_mut().enumerate() {
+                        *pixel = (i * 7 % 256) as u8;
+                    }
+                },
+                |header| header.trace.mark_emitted(Stage::Grabber, 42),
+            )
+            .unwrap();
+        let frame = subscriber.wait(WAIT).unwrap().expect("a frame");
+        assert_eq!(frame.user_header().sequence, 5);
+        assert_eq!(
+            frame
+                .user_header()
+                .trace
+                .stage(Stage::Grabber)
+                .emitted_nanos,
+            42
+        );
+        let expected: Vec<u8> = (0..24).map(|i| (i * 7 % 256) as u8).collect();
+        assert_eq!(frame.payload(), &expected[..]);
+    }
+
+    #[test]
+    fn a_full_subscriber_buffer_loses_its_oldest_sample_and_latest_skips_to_the_newest() {
+        let bus = bus("overflow");
+        let subscriber = bus.subscriber(&DETECTIONS, 3).unwrap();
+        let publisher = bus.publisher(&DETECTIONS).unwrap();
+        for frame_sequence in 0..5 {
+            publisher
+                .publish(&Detection {
+                    frame_sequence,
+                    ..Default::default()
+                })
+                .unwrap();
+        }
+        // The publisher never blocked; the subscriber kept the newest three.
+        assert_eq!(
+            subscriber.receive().unwrap().map(|d| d.frame_sequence),
+            Some(2)
+        );
+        assert_eq!(
+            subscriber.latest().unwrap().map(|d| d.frame_sequence),
+            Some(4)
+        );
+        assert_eq!(subscriber.latest().unwrap(), None);
+    }
+
+    #[test]
+    fn a_buffer_beyond_the_service_maximum_is_refused_with_the_service_named() {
+        let bus = bus("buffer");
+        let error = bus.frame_subscriber(1000).unwrap_err();
+        assert_eq!(
+            error.to_string(),
+            "subscriber buffer 1000 on \"camera/frames\" exceeds the service's maximum 32"
+        );
+    }
+
+    #[test]
+    fn a_second_frame_publisher_is_refused() {
+        let bus = bus("single");
+        let _first = bus.frame_publisher(16).unwrap();
+        let error = bus.frame_publisher(16).unwrap_err();
+        assert!(
+            matches!(
+                error,
+                BusError::Port {
+                    port: "publisher",
+                    ..
+                }
+            ),
+            "{error}"
+        );
+    }
+
+    #[test]
+    fn an_invalid_domain_is_named() {
+        let error = Bus::open("no/slashes", "x").unwrap_err();
+        assert!(error.to_string().contains("no/slashes"), "{error}");
+    }
+}

@@ -5,7 +5,10 @@
 //! - [`services`]: every service's name and quality of service, in one place;
 //! - [`bus`]: the typed layer over iceoryx2 that every process uses to publish and subscribe;
 //! - [`config`] and [`camera`]: the cell's configuration and the camera model;
-//! - [`kinematics`] and [`c4g`]: the arm on its track, and the C4G Open packets.
+//! - [`kinematics`] and [`c4g`]: the arm on its track, and the C4G Open packets;
+//! - [`flight`]: the ball-flight model the estimator and the controller share;
+//! - [`clock`] and [`realtime`]: the monotonic clock, absolute-deadline sleeps, and the real-time
+//!   set-up of a hot thread (core pinning, mlockall, SCHED_FIFO).
 //!
 //! Conventions, stated once: the world (robot base) frame is right-handed with **z up** and
 //! gravity `(0, 0, −g)` — the paper has gravity along y, and its constants are mapped where they
@@ -20,6 +23,8 @@ pub mod c4g;
 pub mod camera;
 pub mod clock;
 pub mod config;
+pub mod flight;
 pub mod kinematics;
 pub mod messages;
+pub mod realtime;
 pub mod services;

@@ -570,6 +570,31 @@ mod tests {
     }
 
     #[test]
+    fn layouts_have_no_implicit_padding() {
+        use core::mem::size_of;
+        // Sizes summed field by field from the declarations: padding would make them differ,
+        // and uninitialised padding bytes must never reach shared memory.
+        let trace = 8 + STAGE_COUNT * 16;
+        assert_eq!(size_of::<Trace>(), trace);
+        assert_eq!(size_of::<FrameHeader>(), 4 * 8 + 6 * 4 + trace);
+        assert_eq!(size_of::<Circle>(), 4 * 8);
+        assert_eq!(size_of::<PixelRect>(), 4 * 4);
+        assert_eq!(
+            size_of::<Detection>(),
+            4 * 8 + MAX_CIRCLES * 32 + 2 * 4 + 16 + trace
+        );
+        assert_eq!(
+            size_of::<BallEstimate>(),
+            2 * 8 + 3 * 24 + 8 + 2 * 24 + 36 * 8 + 9 * 8 + 8 + 6 * 4 + trace
+        );
+        assert_eq!(
+            size_of::<RobotState>(),
+            2 * 8 + 2 * JOINT_COUNT * 8 + 3 * 8 + 4 * 8 + trace
+        );
+        assert_eq!(size_of::<GripperCommand>(), 8 + 2 * 4 + trace);
+    }
+
+    #[test]
     fn trace_marks_each_stage_separately() {
         let mut trace = Trace::default();
         trace.mark_received(Stage::Detector, 10);
