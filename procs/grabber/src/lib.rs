@@ -5,9 +5,11 @@
 //! grabber stage of its trace. Sources:
 //! - `pattern`: a test pattern, a closed-form function of the frame sequence and the pixel
 //!   position, so any subscriber can check every byte it receives ([`TestPattern::verify`]);
-//!   like a camera's built-in test image, it exercises the whole path without optics.
-//!
-//! The simulated camera (`sim`) and a directory of images (`files`) are the cell's sources.
+//!   like a camera's built-in test image, it exercises the whole path without optics;
+//! - `files`: a directory of PNG or PGM images ([`ImageSequence`]), e.g. real footage, so the
+//!   pipeline runs on images no renderer of ours made.
+
+use std::path::{Path, PathBuf};
 
 use shared_types::camera::CameraIntrinsics;
 use shared_types::messages::{FrameHeader, PixelFormat, Stage, Trace};
@@ -105,13 +107,123 @@ impl TestPattern {
     }
 }
 
+/// A grey image held in memory.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct GreyImage {
+    /// Width (px).
+    pub width: u32,
+    /// Height (px).
+    pub height: u32,
+    /// Row-major pixels, rows packed (`width` bytes each).
+    pub pixels: Vec<u8>,
+}
+
+/// Images read from a directory: every `.png`, `.pgm` or `.pnm` file, in file-name order,
+/// converted to 8-bit grey. They are all decoded at start, so no disk access or decoding delays
+/// a frame once streaming begins.
+#[derive(Debug, Clone)]
+pub struct ImageSequence {
+    images: Vec<GreyImage>,
+}
+
+/// A directory of images could not be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ImageSequenceError {
+    /// The directory could not be listed.
+    #[error("cannot list {dir}: {source}")]
+    List {
+        /// The directory.
+        dir: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The directory holds no PNG or PGM file.
+    #[error("{dir} holds no .png, .pgm or .pnm image")]
+    Empty {
+        /// The directory.
+        dir: PathBuf,
+    },
+    /// A file could not be decoded.
+    #[error("cannot decode {path}: {source}")]
+    Decode {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: image::ImageError,
+    },
+}
+
+impl ImageSequence {
+    /// Decodes every image of `dir`.
+    pub fn load(dir: &Path) -> Result<Self, ImageSequenceError> {
+        let list = |source| ImageSequenceError::List {
+            dir: dir.to_owned(),
+            source,
+        };
+        let mut paths = Vec::new();
+        for entry in std::fs::read_dir(dir).map_err(list)? {
+            let path = entry.map_err(list)?.path();
+            let extension = path
+                .extension()
+                .and_then(|e| e.to_str())
+                .map(str::to_lowercase);
+            if matches!(extension.as_deref(), Some("png" | "pgm" | "pnm")) {
+                paths.push(path);
+            }
+        }
+        if paths.is_empty() {
+            return Err(ImageSequenceError::Empty {
+                dir: dir.to_owned(),
+            });
+        }
+        paths.sort();
+        let images = paths
+            .into_iter()
+            .map(|path| {
+                let grey = image::open(&path)
+                    .map_err(|source| ImageSequenceError::Decode { path, source })?
+                    .into_luma8();
+                Ok(GreyImage {
+                    width: grey.width(),
+                    height: grey.height(),
+                    pixels: grey.into_raw(),
+                })
+            })
+            .collect::<Result<_, _>>()?;
+        Ok(Self { images })
+    }
+
+    /// How many images there are.
+    pub fn len(&self) -> usize {
+        self.images.len()
+    }
+
+    /// Whether there are none (never, once loaded).
+    pub fn is_empty(&self) -> bool {
+        self.images.is_empty()
+    }
+
+    /// The image shown as frame `sequence`; the sequence loops over the images.
+    pub fn image(&self, sequence: u64) -> &GreyImage {
+        &self.images[(sequence % self.images.len() as u64) as usize]
+    }
+
+    /// The largest image (bytes), to size the shared memory.
+    pub fn max_image_bytes(&self) -> usize {
+        self.images
+            .iter()
+            .map(|i| i.pixels.len())
+            .max()
+            .unwrap_or(0)
+    }
+}
+
 /// Paces the frames of a source at the camera's rate and fills their headers.
 ///
 /// Frame n's exposure starts at `start + n·period`; the grabber publishes it once the exposure
 /// has ended (at `exposure_end`), as a camera delivers a frame after reading it out.
 #[derive(Debug, Clone)]
 pub struct FrameClock {
-    camera: CameraIntrinsics,
     source_start_nanos: u64,
     period_nanos: u64,
     exposure_nanos: u64,
@@ -121,7 +233,6 @@ impl FrameClock {
     /// A clock for `camera` whose first exposure starts at `source_start_nanos`.
     pub fn new(camera: CameraIntrinsics, source_start_nanos: u64) -> Self {
         Self {
-            camera,
             source_start_nanos,
             period_nanos: camera.frame_period_nanos(),
             exposure_nanos: (camera.exposure_secs * 1e9).round() as u64,
@@ -133,9 +244,9 @@ impl FrameClock {
         self.source_start_nanos + sequence * self.period_nanos + self.exposure_nanos
     }
 
-    /// The header of frame `sequence` (packed rows, 8-bit grey), its trace stamped with the
-    /// exposure end; the publisher stamps the emission.
-    pub fn header(&self, sequence: u64) -> FrameHeader {
+    /// The header of frame `sequence`, a `width`×`height` 8-bit grey image with packed rows,
+    /// its trace stamped with the exposure end; the publisher stamps the emission.
+    pub fn header(&self, sequence: u64, width: u32, height: u32) -> FrameHeader {
         let exposure_start_nanos = self.source_start_nanos + sequence * self.period_nanos;
         let exposure_end_nanos = exposure_start_nanos + self.exposure_nanos;
         let mut trace = Trace {
@@ -148,9 +259,9 @@ impl FrameClock {
             exposure_start_nanos,
             exposure_end_nanos,
             source_start_nanos: self.source_start_nanos,
-            width: self.camera.width_px,
-            height: self.camera.height_px,
-            stride_bytes: self.camera.width_px,
+            width,
+            height,
+            stride_bytes: width,
             pixel_format: PixelFormat::Mono8 as u32,
             source_id: 0,
             reserved: 0,
@@ -209,12 +320,64 @@ mod tests {
         }
     }
 
+    fn scratch_dir(test: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("grabber-{test}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        dir
+    }
+
+    #[test]
+    fn image_directory_is_read_in_name_order_as_grey() {
+        let dir = scratch_dir("order");
+        // A binary PGM written by hand: header, then rows of bytes.
+        let mut pgm = b"P5\n3 2\n255\n".to_vec();
+        pgm.extend_from_slice(&[10, 20, 30, 40, 50, 60]);
+        std::fs::write(dir.join("b.pgm"), &pgm).unwrap();
+        let png = image::GrayImage::from_raw(2, 2, vec![1, 2, 3, 4]).unwrap();
+        png.save(dir.join("a.png")).unwrap();
+        std::fs::write(dir.join("notes.txt"), "not an image").unwrap();
+
+        let sut = ImageSequence::load(&dir).unwrap();
+        assert_eq!(sut.len(), 2);
+        assert_eq!(
+            sut.image(0),
+            &GreyImage {
+                width: 2,
+                height: 2,
+                pixels: vec![1, 2, 3, 4]
+            }
+        );
+        assert_eq!(sut.image(1).pixels, vec![10, 20, 30, 40, 50, 60]);
+        assert_eq!((sut.image(1).width, sut.image(1).height), (3, 2));
+        assert_eq!(sut.image(2), sut.image(0), "the sequence loops");
+        assert_eq!(sut.max_image_bytes(), 6);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_broken_image_is_named_and_an_empty_directory_refused() {
+        let dir = scratch_dir("broken");
+        assert!(matches!(
+            ImageSequence::load(&dir),
+            Err(ImageSequenceError::Empty { .. })
+        ));
+        std::fs::write(dir.join("torn.pgm"), b"P5\n64 64\n255\n\x01\x02").unwrap();
+        let error = ImageSequence::load(&dir).unwrap_err();
+        assert!(error.to_string().contains("torn.pgm"), "{error}");
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert!(matches!(
+            ImageSequence::load(&dir),
+            Err(ImageSequenceError::List { .. })
+        ));
+    }
+
     #[test]
     fn frame_clock_spaces_exposures_by_the_frame_period() {
         let camera = CameraIntrinsics::default();
         let clock = FrameClock::new(camera, 1_000);
-        let first = clock.header(0);
-        let second = clock.header(1);
+        let first = clock.header(0, camera.width_px, camera.height_px);
+        let second = clock.header(1, camera.width_px, camera.height_px);
         assert_eq!(first.exposure_start_nanos, 1_000);
         assert_eq!(
             second.exposure_start_nanos - first.exposure_start_nanos,

@@ -6,7 +6,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::Context;
 use clap::{Parser, ValueEnum};
-use grabber::{FrameClock, TestPattern};
+use grabber::{FrameClock, ImageSequence, TestPattern};
 use shared_types::bus::Bus;
 use shared_types::clock::{monotonic_nanos, sleep_until_nanos};
 use shared_types::config::CellConfig;
@@ -18,6 +18,8 @@ use shared_types::services::DEFAULT_DOMAIN;
 enum Source {
     /// A moving test pattern that subscribers can verify byte for byte.
     Pattern,
+    /// The PNG/PGM images of the directory given by --images, in name order.
+    Files,
 }
 
 /// Publishes camera frames on the monocatch bus.
@@ -33,9 +35,22 @@ struct Args {
     /// Frame source.
     #[arg(long, value_enum, default_value = "pattern")]
     source: Source,
-    /// Stop after this many frames (0: run until SIGINT/SIGTERM).
+    /// Directory of images for `--source files`.
+    #[arg(long, required_if_eq("source", "files"))]
+    images: Option<PathBuf>,
+    /// With `--source files`, start again from the first image after the last.
+    #[arg(long)]
+    repeat: bool,
+    /// Stop after this many frames (0: run until SIGINT/SIGTERM, or after the last image of a
+    /// `files` source that does not repeat).
     #[arg(long, default_value_t = 0)]
     frames: u64,
+}
+
+/// The frames a source produces.
+enum Frames {
+    Pattern(TestPattern),
+    Files(ImageSequence),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -62,30 +77,54 @@ fn main() -> anyhow::Result<()> {
             "removed the resources of dead nodes"
         );
     }
-    let publisher = bus.frame_publisher(camera.frame_bytes())?;
-    let Source::Pattern = args.source;
-    let pattern = TestPattern {
-        width: camera.width_px,
-        height: camera.height_px,
+    let (frames, frame_bytes) = match args.source {
+        Source::Pattern => (
+            Frames::Pattern(TestPattern {
+                width: camera.width_px,
+                height: camera.height_px,
+            }),
+            camera.frame_bytes(),
+        ),
+        Source::Files => {
+            let dir = args
+                .images
+                .as_deref()
+                .context("--source files needs --images DIR")?;
+            let images = ImageSequence::load(dir)?;
+            tracing::info!(images = images.len(), dir = %dir.display(), "loaded");
+            let bytes = images.max_image_bytes();
+            (Frames::Files(images), bytes)
+        }
     };
+    let limit = match &frames {
+        Frames::Files(images) if !args.repeat && args.frames == 0 => images.len() as u64,
+        _ => args.frames,
+    };
+    let publisher = bus.frame_publisher(frame_bytes)?;
     let clock = FrameClock::new(camera, monotonic_nanos());
-    tracing::info!(
-        width = camera.width_px,
-        height = camera.height_px,
-        fps = camera.frame_rate_hz,
-        "publishing frames"
-    );
+    tracing::info!(fps = camera.frame_rate_hz, "publishing frames");
 
     let mut sequence = 0;
-    while !stop.load(Ordering::Relaxed) && (args.frames == 0 || sequence < args.frames) {
+    while !stop.load(Ordering::Relaxed) && (limit == 0 || sequence < limit) {
         sleep_until_nanos(clock.ready_at_nanos(sequence));
-        let header = clock.header(sequence);
-        let stride = header.stride_bytes as usize;
-        publisher.publish(
-            header,
-            |pixels| pattern.render(sequence, stride, pixels),
-            |header| header.trace.mark_emitted(Stage::Grabber, monotonic_nanos()),
-        )?;
+        let stamp = |header: &mut shared_types::messages::FrameHeader| {
+            header.trace.mark_emitted(Stage::Grabber, monotonic_nanos())
+        };
+        match &frames {
+            Frames::Pattern(pattern) => publisher.publish(
+                clock.header(sequence, pattern.width, pattern.height),
+                |pixels| pattern.render(sequence, pattern.width as usize, pixels),
+                stamp,
+            )?,
+            Frames::Files(images) => {
+                let image = images.image(sequence);
+                publisher.publish(
+                    clock.header(sequence, image.width, image.height),
+                    |pixels| pixels.copy_from_slice(&image.pixels),
+                    stamp,
+                )?
+            }
+        }
         sequence += 1;
     }
     tracing::info!(frames = sequence, "stopped");
