@@ -1,0 +1,252 @@
+//! The flight model against closed forms: the drag-free parabola (eq. 9), one-dimensional
+//! quadratic drag, the drag-free bounce, and RK4's order of convergence.
+
+use approx::assert_relative_eq;
+use nalgebra::{Point3, Vector3};
+use shared_types::flight::{
+    AdvanceError, BallState, BallisticModel, FlightConfig, FlightConfigError, FlightPhase,
+    drag_free_position, drag_free_velocity,
+};
+
+fn drag_free_config() -> FlightConfig {
+    FlightConfig {
+        drag_coefficient: 0.0,
+        ..FlightConfig::default()
+    }
+}
+
+#[test]
+fn default_drag_factor_is_the_papers_ball_cross_section() {
+    let model = BallisticModel::new(&FlightConfig::default()).unwrap();
+    // ½·ρ·c_w·A/m with A = π·r², r = 4.25 cm, m = 32 g.
+    let area = std::f64::consts::PI * 0.0425 * 0.0425;
+    let expected = 0.5 * 1.293 * 0.45 * area / 0.032;
+    assert_relative_eq!(model.drag_per_m(), expected, max_relative = 1e-12);
+    assert!((0.05..0.053).contains(&model.drag_per_m()));
+    assert_relative_eq!(model.contact_height_m(), 0.0425);
+}
+
+#[test]
+fn drag_free_integration_over_sample_intervals_is_the_parabola_of_eq_9() {
+    let model = BallisticModel::new(&drag_free_config()).unwrap();
+    let p0 = Point3::new(6.5, -0.3, 1.8);
+    let v0 = Vector3::new(-6.2, 0.4, 3.1);
+    let mut state = BallState::launch(p0, v0);
+    // 140 fps with some jitter, integrated one interval after the other.
+    let mut t = 0.0;
+    for k in 1..120 {
+        t += 1.0 / 140.0 + 1e-4 * ((k % 7) as f64 - 3.0);
+        model.advance(&mut state, t).unwrap();
+        let g = model.gravity();
+        assert_relative_eq!(
+            state.position,
+            drag_free_position(&p0, &v0, &g, t),
+            epsilon = 1e-11
+        );
+        assert_relative_eq!(
+            state.velocity,
+            drag_free_velocity(&v0, &g, t),
+            epsilon = 1e-11
+        );
+    }
+    assert_eq!(state.bounces, 0);
+}
+
+#[test]
+fn sliding_ball_slows_as_one_dimensional_quadratic_drag() {
+    // On the floor eq. 12 loses gravity: v̇ = −k·v², so v(t) = v₀/(1 + k·v₀·t) and
+    // x(t) = x₀ + ln(1 + k·v₀·t)/k.
+    let model = BallisticModel::new(&FlightConfig::default()).unwrap();
+    let k = model.drag_per_m();
+    let v0 = 7.0;
+    let mut state = BallState {
+        phase: FlightPhase::Grounded,
+        position: Point3::new(0.0, 0.0, model.contact_height_m()),
+        velocity: Vector3::new(v0, 0.0, 0.0),
+        ..BallState::launch(Point3::origin(), Vector3::zeros())
+    };
+    for k_sample in 1..=300 {
+        let t = k_sample as f64 / 100.0;
+        model.advance(&mut state, t).unwrap();
+        assert_relative_eq!(
+            state.velocity.x,
+            v0 / (1.0 + k * v0 * t),
+            max_relative = 1e-9
+        );
+        assert_relative_eq!(
+            state.position.x,
+            (1.0 + k * v0 * t).ln() / k,
+            max_relative = 1e-9
+        );
+        assert_eq!(state.position.z, model.contact_height_m());
+        assert_eq!(state.velocity.y, 0.0);
+    }
+}
+
+#[test]
+fn airborne_drag_decelerates_a_horizontal_throw_as_the_one_dimensional_law_at_first() {
+    // In flight gravity adds a vertical speed g·t, so the horizontal law holds only while g·t ≪ v.
+    let model = BallisticModel::new(&FlightConfig::default()).unwrap();
+    let k = model.drag_per_m();
+    let v0 = 10.0;
+    let start = BallState::launch(Point3::new(0.0, 0.0, 2.0), Vector3::new(v0, 0.0, 0.0));
+    let t = 0.02;
+    let state = model.state_at(&start, t).unwrap();
+    assert_relative_eq!(
+        state.velocity.x,
+        v0 / (1.0 + k * v0 * t),
+        max_relative = 1e-4
+    );
+}
+
+#[test]
+fn bounce_applies_k_b_and_b_b_exactly_at_the_located_impact_time() {
+    let config = FlightConfig {
+        bounce_offset_mps: [0.05, -0.02, 0.1],
+        ..drag_free_config()
+    };
+    let model = BallisticModel::new(&config).unwrap();
+    let g = model.gravity();
+    let p0 = Point3::new(6.0, 0.2, 1.5);
+    let v0 = Vector3::new(-7.0, -0.3, 1.0);
+    // Drag-free impact: z₀ + v_z·t − ½·g·t² = contact height, the positive root.
+    let gz = -g.z;
+    let dz = p0.z - model.contact_height_m();
+    let t_impact = (v0.z + (v0.z * v0.z + 2.0 * gz * dz).sqrt()) / gz;
+    let p_impact = drag_free_position(&p0, &v0, &g, t_impact);
+    let v_in = drag_free_velocity(&v0, &g, t_impact);
+    let gain = Vector3::from(config.bounce_gain);
+    let v_out = gain.component_mul(&v_in) + Vector3::from(config.bounce_offset_mps);
+
+    let mut state = BallState::launch(p0, v0);
+    let mut t = 0.0;
+    while t < t_impact + 0.3 {
+        t += 1.0 / 140.0;
+        model.advance(&mut state, t).unwrap();
+        let (expected_p, expected_v) = if t < t_impact {
+            (
+                drag_free_position(&p0, &v0, &g, t),
+                drag_free_velocity(&v0, &g, t),
+            )
+        } else {
+            let dt = t - t_impact;
+            (
+                drag_free_position(&p_impact, &v_out, &g, dt),
+                drag_free_velocity(&v_out, &g, dt),
+            )
+        };
+        assert_relative_eq!(state.position, expected_p, epsilon = 1e-10);
+        assert_relative_eq!(state.velocity, expected_v, epsilon = 1e-10);
+    }
+    assert_eq!(state.bounces, 1);
+    assert_relative_eq!(state.last_impact_secs.unwrap(), t_impact, epsilon = 1e-12);
+    assert_eq!(state.phase, FlightPhase::Airborne);
+}
+
+#[test]
+fn a_bounce_slower_than_the_landing_speed_leaves_the_ball_sliding_on_the_floor() {
+    let model = BallisticModel::new(&drag_free_config()).unwrap();
+    let contact = model.contact_height_m();
+    // Dropped 1 mm: it hits at √(2·g·0.001) ≈ 0.14 m/s and would leave at 0.11 m/s < 0.15 m/s.
+    let start = BallState::launch(
+        Point3::new(1.0, 0.0, contact + 0.001),
+        Vector3::new(-2.0, 0.0, 0.0),
+    );
+    let state = model.state_at(&start, 0.5).unwrap();
+    assert_eq!(state.phase, FlightPhase::Grounded);
+    assert_eq!(state.bounces, 1);
+    assert_eq!(state.position.z, contact);
+    assert_eq!(state.velocity.z, 0.0);
+    // Without drag the horizontal velocity after the bounce is K_b·v_in, then constant.
+    let t_impact = (2.0 * 0.001 / 9.81_f64).sqrt();
+    assert_relative_eq!(state.last_impact_secs.unwrap(), t_impact, epsilon = 1e-12);
+    let vx_out = 0.55 * -2.0;
+    assert_relative_eq!(state.velocity.x, vx_out, epsilon = 1e-12);
+    assert_relative_eq!(
+        state.position.x,
+        1.0 - 2.0 * t_impact + vx_out * (0.5 - t_impact),
+        epsilon = 1e-10
+    );
+}
+
+#[test]
+fn rk4_error_falls_with_the_fourth_power_of_the_step() {
+    let p0 = Point3::new(6.5, 0.0, 1.8);
+    let v0 = Vector3::new(-12.0, 1.0, 4.0);
+    let end_position = |step: f64| {
+        let config = FlightConfig {
+            drag_coefficient: 4.5, // ten times the drag, so the error is well above round-off
+            max_step_secs: step,
+            ..FlightConfig::default()
+        };
+        let model = BallisticModel::new(&config).unwrap();
+        model
+            .state_at(&BallState::launch(p0, v0), 0.6)
+            .unwrap()
+            .position
+    };
+    let reference = end_position(0.000_5);
+    let error = |step: f64| (end_position(step) - reference).norm();
+    let ratio = error(0.02) / error(0.01);
+    assert!((13.0..19.0).contains(&ratio), "ratio {ratio}");
+}
+
+#[test]
+fn integrating_backwards_to_nan_or_for_ever_is_refused() {
+    let model = BallisticModel::new(&FlightConfig::default()).unwrap();
+    let mut state = BallState::launch(Point3::new(0.0, 0.0, 1.0), Vector3::zeros());
+    model.advance(&mut state, 0.1).unwrap();
+    assert!(matches!(
+        model.advance(&mut state, 0.05),
+        Err(AdvanceError::Backwards { .. })
+    ));
+    assert!(matches!(
+        model.advance(&mut state, f64::NAN),
+        Err(AdvanceError::NotFiniteTime { .. })
+    ));
+    let mut copy = state;
+    assert!(matches!(
+        model.advance(&mut copy, 1e9),
+        Err(AdvanceError::TooLong { .. })
+    ));
+    state.velocity.x = f64::INFINITY;
+    assert!(matches!(
+        model.advance(&mut state, 0.2),
+        Err(AdvanceError::NotFiniteState { .. })
+    ));
+}
+
+#[test]
+fn config_reads_from_toml_and_refuses_unknown_keys_and_bad_values() {
+    let config: FlightConfig =
+        toml::from_str("ball_mass_kg = 0.05\nfloor_height_m = -0.1").unwrap();
+    assert_eq!(config.ball_mass_kg, 0.05);
+    assert_eq!(config.bounce_gain, FlightConfig::default().bounce_gain);
+    assert!(toml::from_str::<FlightConfig>("ball_weight = 1.0").is_err());
+
+    let bad = |config: FlightConfig| BallisticModel::new(&config).unwrap_err();
+    assert!(matches!(
+        bad(FlightConfig {
+            ball_mass_kg: 0.0,
+            ..FlightConfig::default()
+        }),
+        FlightConfigError::NotPositive {
+            field: "ball_mass_kg",
+            ..
+        }
+    ));
+    assert!(matches!(
+        bad(FlightConfig {
+            bounce_gain: [0.5, 0.5, 0.7],
+            ..FlightConfig::default()
+        }),
+        FlightConfigError::BounceDoesNotReverse { .. }
+    ));
+    assert!(matches!(
+        bad(FlightConfig {
+            floor_height_m: f64::NAN,
+            ..FlightConfig::default()
+        }),
+        FlightConfigError::NotFinite { .. }
+    ));
+}
