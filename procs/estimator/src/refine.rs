@@ -1,0 +1,333 @@
+//! Nonlinear refinement (paper V-B) and the statistical reliability test (V-C).
+//!
+//! The cost is eq. 10 with the squared norm, as Levenberg–Marquardt needs:
+//!
+//! `min over p₀, v₀ of Σ_k ‖ [x̃_k^c, ỹ_k^c]ᵀ / z̃_k^c − s_k ‖²`,
+//!
+//! where `p̃_k^c = R_{c,k}ᵀ·(p̃_k − c_k)` (eq. 11) and `p̃_k = p̃(p₀, v₀, t_k)` comes from
+//! integrating eq. 12 with the bounce of eq. 13 one sample interval after the other
+//! ([`BallisticModel::advance`]). The Jacobian is by forward differences of that same
+//! integration: the impact is located to round-off inside its step, so the predictions are smooth
+//! in `p₀`, `v₀` on either side of a bounce and the differences are accurate to about 10⁻⁷.
+
+use std::cell::RefCell;
+
+use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt, TerminationReason};
+use nalgebra::{DVector, Dyn, OMatrix, Owned, Point3, U6, Vector2, Vector3, Vector6};
+use serde::{Deserialize, Serialize};
+use shared_types::flight::{AdvanceError, BallState, BallisticModel};
+
+use crate::measurement::Measurement;
+
+/// How hard Levenberg–Marquardt works on one update.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RefineConfig {
+    /// Relative tolerance on the cost and on the parameters (MINPACK's ftol and xtol).
+    pub tolerance: f64,
+    /// Evaluations allowed per parameter and update (MINPACK's patience): 6 parameters × 20.
+    pub patience: usize,
+    /// Forward-difference step, relative to `max(|x_j|, 1)`.
+    pub jacobian_step: f64,
+}
+
+impl Default for RefineConfig {
+    fn default() -> Self {
+        Self {
+            tolerance: 1e-7,
+            patience: 20,
+            jacobian_step: 1e-7,
+        }
+    }
+}
+
+/// The statistical reliability test (paper V-C).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ReliabilityConfig {
+    /// A measurement whose residual norm exceeds the mean by this many standard deviations is
+    /// left out of the next solve. For pure noise the norms follow a Rayleigh law, and 2.5σ above
+    /// the mean keeps about 99 % of them.
+    pub sigma_factor: f64,
+    /// Residual norms below this (normalised image units) are never outliers, so a near-perfect
+    /// fit does not discard half of its measurements. 3·10⁻⁴ ≈ 0.5 px at f = 1550 px.
+    pub min_threshold: f64,
+    /// The test never leaves fewer measurements than this in the solve.
+    pub min_inliers: usize,
+    /// Solves per update: solve, test, and solve again while the test finds a measurement that
+    /// arrived with this update incoherent, at most this many times. The paper solves once and
+    /// leaves the exclusions to the next update; a second pass keeps a gross outlier that
+    /// arrived with this frame out of the estimate published now.
+    pub passes: usize,
+}
+
+impl Default for ReliabilityConfig {
+    fn default() -> Self {
+        Self {
+            sigma_factor: 2.5,
+            min_threshold: 3e-4,
+            min_inliers: 10,
+            passes: 2,
+        }
+    }
+}
+
+/// The refined initial conditions.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Refined {
+    /// Ball centre at `t₀`, world frame (m).
+    pub p0_in_world: Point3<f64>,
+    /// Ball velocity at `t₀`, world frame (m/s).
+    pub v0_in_world: Vector3<f64>,
+    /// Residual evaluations Levenberg–Marquardt made.
+    pub evaluations: usize,
+    /// Whether it met its tolerances (otherwise it ran out of patience, still improving).
+    pub converged: bool,
+}
+
+/// Why a refinement produced no result.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum RefineError {
+    /// Fewer than three measurements in the solve: six unknowns need six residuals.
+    #[error("refinement needs at least 3 measurements, has {have}")]
+    TooFewMeasurements {
+        /// Measurements in the solve.
+        have: usize,
+    },
+    /// The starting point or an iterate made the prediction non-finite.
+    #[error("refinement failed: {reason}")]
+    Failed {
+        /// What Levenberg–Marquardt reported.
+        reason: String,
+    },
+}
+
+/// What the reliability test decided.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Reliability {
+    /// Mean residual norm of the measurements used in the solve.
+    pub mean: f64,
+    /// Their standard deviation.
+    pub std_dev: f64,
+    /// The norm above which a measurement is left out of the next solve.
+    pub threshold: f64,
+    /// Measurements left out of the next solve.
+    pub rejected: usize,
+    /// Whether the test changed which measurements are in the solve.
+    pub changed: bool,
+}
+
+/// The ball's predicted image coordinates for each measurement, in time order, from `p0`, `v0`
+/// at `t₀` (eq. 11 and 7); returns the ball's state at the last measurement. A prediction behind the camera is projected as if 1 cm in front, which
+/// keeps the cost finite and continuous while the solver moves it back into view.
+pub fn predict_image(
+    model: &BallisticModel,
+    p0: &Point3<f64>,
+    v0: &Vector3<f64>,
+    measurements: &[Measurement],
+    mut each: impl FnMut(usize, Vector2<f64>),
+) -> Result<BallState, AdvanceError> {
+    let mut state = BallState::launch(*p0, *v0);
+    for (k, m) in measurements.iter().enumerate() {
+        let until = m.time_secs.max(state.time_secs);
+        model.advance(&mut state, until)?;
+        let in_camera = m.world_from_camera.inverse_transform_point(&state.position);
+        let depth = in_camera.z.max(0.01);
+        each(k, Vector2::new(in_camera.x / depth, in_camera.y / depth));
+    }
+    Ok(state)
+}
+
+/// The norm of every measurement's reprojection residual `‖ŝ_k − s_k‖`, into `norms`; returns
+/// the ball's state at the last measurement.
+pub fn residual_norms(
+    model: &BallisticModel,
+    p0: &Point3<f64>,
+    v0: &Vector3<f64>,
+    measurements: &[Measurement],
+    norms: &mut Vec<f64>,
+) -> Result<BallState, AdvanceError> {
+    norms.clear();
+    predict_image(model, p0, v0, measurements, |k, s| {
+        norms.push((s - measurements[k].image_xy).norm());
+    })
+}
+
+/// Minimises eq. 10 over the `active` measurements (sorted by time), from `start`.
+pub fn refine(
+    model: &BallisticModel,
+    measurements: &[Measurement],
+    active: &[bool],
+    start: (Point3<f64>, Vector3<f64>),
+    config: &RefineConfig,
+) -> Result<Refined, RefineError> {
+    let used = active.iter().filter(|a| **a).count();
+    if used < 3 {
+        return Err(RefineError::TooFewMeasurements { have: used });
+    }
+    let problem = FlightProblem {
+        model,
+        measurements,
+        active,
+        rows: 2 * used,
+        params: Vector6::new(
+            start.0.x, start.0.y, start.0.z, start.1.x, start.1.y, start.1.z,
+        ),
+        jacobian_step: config.jacobian_step,
+        last: RefCell::new(None),
+    };
+    let solver = LevenbergMarquardt::new()
+        .with_ftol(config.tolerance)
+        .with_xtol(config.tolerance)
+        .with_gtol(config.tolerance)
+        .with_patience(config.patience.max(1));
+    let (problem, report) = solver.minimize(problem);
+    let converged = report.termination.was_successful();
+    if !converged && report.termination != TerminationReason::LostPatience {
+        return Err(RefineError::Failed {
+            reason: format!("{:?}", report.termination),
+        });
+    }
+    let x = problem.params;
+    if !x.iter().all(|v| v.is_finite()) {
+        return Err(RefineError::Failed {
+            reason: "the solution is not finite".into(),
+        });
+    }
+    Ok(Refined {
+        p0_in_world: Point3::new(x[0], x[1], x[2]),
+        v0_in_world: Vector3::new(x[3], x[4], x[5]),
+        evaluations: report.number_of_evaluations,
+        converged,
+    })
+}
+
+/// The reliability test (paper V-C): from the residual norms of *all* measurements after a solve,
+/// marks as active for the next solve those within `mean + sigma_factor·σ` of the measurements
+/// that were used. A measurement left out earlier comes back once it fits again.
+pub fn reliability_test(
+    norms: &[f64],
+    active: &mut [bool],
+    config: &ReliabilityConfig,
+) -> Reliability {
+    let used = || {
+        norms
+            .iter()
+            .zip(active.iter())
+            .filter(|(_, a)| **a)
+            .map(|(n, _)| *n)
+    };
+    let count = used().count().max(1) as f64;
+    let mean = used().sum::<f64>() / count;
+    let std_dev = (used().map(|n| (n - mean).powi(2)).sum::<f64>() / count).sqrt();
+    let threshold = (mean + config.sigma_factor * std_dev).max(config.min_threshold);
+    let keep = norms.iter().filter(|n| **n <= threshold).count();
+    let mut changed = false;
+    if keep < config.min_inliers.min(norms.len()) {
+        for a in active.iter_mut() {
+            changed |= !*a;
+            *a = true;
+        }
+        return Reliability {
+            mean,
+            std_dev,
+            threshold: f64::INFINITY,
+            rejected: 0,
+            changed,
+        };
+    }
+    for (a, n) in active.iter_mut().zip(norms) {
+        let admit = *n <= threshold;
+        changed |= *a != admit;
+        *a = admit;
+    }
+    Reliability {
+        mean,
+        std_dev,
+        threshold,
+        rejected: norms.len() - keep,
+        changed,
+    }
+}
+
+/// Eq. 10 as a least-squares problem over `[p₀; v₀]`.
+struct FlightProblem<'a> {
+    model: &'a BallisticModel,
+    measurements: &'a [Measurement],
+    active: &'a [bool],
+    rows: usize,
+    params: Vector6<f64>,
+    jacobian_step: f64,
+    /// The residuals last computed and where: the solver asks for the Jacobian at the point
+    /// whose residuals it has just evaluated, and the forward differences reuse them.
+    last: RefCell<Option<(Vector6<f64>, DVector<f64>)>>,
+}
+
+impl FlightProblem<'_> {
+    /// Residuals `ŝ_k − s_k` of the active measurements at `x`, into `out` (2 rows each).
+    fn residuals_into(&self, x: &Vector6<f64>, out: &mut [f64]) -> Option<()> {
+        let p0 = Point3::new(x[0], x[1], x[2]);
+        let v0 = Vector3::new(x[3], x[4], x[5]);
+        let mut row = 0;
+        predict_image(self.model, &p0, &v0, self.measurements, |k, s| {
+            if self.active[k] {
+                let r = s - self.measurements[k].image_xy;
+                out[row] = r.x;
+                out[row + 1] = r.y;
+                row += 2;
+            }
+        })
+        .ok()?;
+        out.iter().all(|v| v.is_finite()).then_some(())
+    }
+}
+
+impl LeastSquaresProblem<f64, Dyn, U6> for FlightProblem<'_> {
+    type ResidualStorage = Owned<f64, Dyn>;
+    type JacobianStorage = Owned<f64, Dyn, U6>;
+    type ParameterStorage = Owned<f64, U6>;
+
+    fn set_params(&mut self, x: &Vector6<f64>) {
+        self.params = *x;
+    }
+
+    fn params(&self) -> Vector6<f64> {
+        self.params
+    }
+
+    fn residuals(&self) -> Option<DVector<f64>> {
+        let mut r = DVector::zeros(self.rows);
+        self.residuals_into(&self.params, r.as_mut_slice())?;
+        *self.last.borrow_mut() = Some((self.params, r.clone()));
+        Some(r)
+    }
+
+    fn jacobian(&self) -> Option<OMatrix<f64, Dyn, U6>> {
+        let cached = self
+            .last
+            .borrow_mut()
+            .take()
+            .filter(|(at, _)| *at == self.params);
+        let base = match cached {
+            Some((_, base)) => base,
+            None => {
+                let mut base = DVector::zeros(self.rows);
+                self.residuals_into(&self.params, base.as_mut_slice())?;
+                base
+            }
+        };
+        let mut jacobian = OMatrix::<f64, Dyn, U6>::zeros(self.rows);
+        let mut shifted = DVector::zeros(self.rows);
+        for j in 0..6 {
+            let h = self.jacobian_step * self.params[j].abs().max(1.0);
+            let mut x = self.params;
+            x[j] += h;
+            // The step actually taken, after rounding.
+            let h = x[j] - self.params[j];
+            self.residuals_into(&x, shifted.as_mut_slice())?;
+            let mut column = jacobian.column_mut(j);
+            column.copy_from(&((&shifted - &base) / h));
+        }
+        Some(jacobian)
+    }
+}

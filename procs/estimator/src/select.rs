@@ -1,0 +1,240 @@
+//! Catch point selection (paper V-E): the best-conditioned arm configuration along the path.
+//!
+//! The predicted path inside the arm's workspace is sampled at a fixed time step. For each
+//! candidate `P_i` the camera must sit on the path's tangent, its optical axis (the gripper's
+//! approach axis) facing the incoming ball, `ball_from_camera_m` in front of it; CLIK solves the
+//! inverse kinematics warm-started from the previous candidate (the paper's footnote 2). The
+//! quality of a solution is the convex combination
+//!
+//! `Q = α·(1 + 8·w_l(q)) + (1 − α)·w_m(q)/max_i w_m(q_i)`,
+//!
+//! `w_l ∈ [−1/8, 0]` the joint-limit distance and `w_m` the manipulability, both normalised to
+//! [0, 1]. The candidate of largest `Q` is the catch point `p×`.
+//!
+//! Time scaling as V-E writes it: the camera's path from its current state to `p×` is the cubic
+//! with the current position and velocity at `t` and `p×`, `v×` at `t×`; its largest
+//! acceleration is at an end. If `‖p̈_c,d‖ > a_max` the catch time (counted from now) becomes
+//! `t̄× = t×·√(‖p̈_c,d‖/a_max)`; if `‖v×‖ > v_max` the arrival velocity becomes
+//! `v̄× = v_max·v×/‖v×‖` and the time is scaled likewise, `t̄× = t×·‖v×‖/v_max`.
+
+use nalgebra::{Point3, Unit, Vector3};
+use serde::{Deserialize, Serialize};
+use shared_types::flight::{AdvanceError, BallState, BallisticModel};
+use shared_types::kinematics::{ClikOptions, ClikTarget, JointVector, SmartSixOnTrack};
+
+/// How catch points are chosen.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SelectionConfig {
+    /// Time step between candidates along the path (s).
+    pub step_secs: f64,
+    /// Weight `α` of the joint-limit index; `1 − α` goes to manipulability.
+    pub joint_limit_weight: f64,
+    /// Distance from the camera origin to the caught ball's centre along the optical axis (m).
+    pub ball_from_camera_m: f64,
+    /// Centre of the arm's reachable workspace, world frame (m).
+    pub workspace_centre_in_world: [f64; 3],
+    /// Radius of that workspace (m).
+    pub workspace_radius_m: f64,
+    /// Earliest candidate, after now (s): the gripper needs its closing time.
+    pub min_lead_secs: f64,
+    /// `a_max`, the camera's largest acceleration (m/s²).
+    pub max_acceleration_mps2: f64,
+    /// `v_max`, the camera's largest linear velocity (m/s).
+    pub max_velocity_mps: f64,
+}
+
+impl Default for SelectionConfig {
+    fn default() -> Self {
+        Self {
+            step_secs: 0.01,
+            joint_limit_weight: 0.5,
+            ball_from_camera_m: 0.1,
+            workspace_centre_in_world: [0.0, 0.0, 0.85],
+            workspace_radius_m: 1.4,
+            min_lead_secs: 0.1,
+            max_acceleration_mps2: 20.0,
+            max_velocity_mps: 2.0,
+        }
+    }
+}
+
+/// The chosen catch.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CatchPoint {
+    /// `t×`, when the ball passes `p×` (s since `t₀`).
+    pub time_secs: f64,
+    /// `p×`, the ball's centre there, world frame (m).
+    pub ball_in_world: Point3<f64>,
+    /// `v×`, the ball's velocity there, world frame (m/s).
+    pub ball_velocity_in_world: Vector3<f64>,
+    /// The gripper's approach axis (the camera's optical axis): against the ball's velocity.
+    pub approach_in_world: Unit<Vector3<f64>>,
+    /// Where the camera origin must be, world frame (m).
+    pub camera_in_world: Point3<f64>,
+    /// The joint vector that puts it there.
+    pub q: JointVector,
+    /// Its quality `Q`.
+    pub quality: f64,
+    /// `t̄×` after time scaling (s since `t₀`); equal to `time_secs` when no scaling was needed.
+    pub scaled_time_secs: f64,
+    /// `v̄×`, the camera's velocity on arrival after velocity scaling (m/s).
+    pub arrival_velocity_in_world: Vector3<f64>,
+}
+
+/// Why no catch point was found.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SelectionError {
+    /// The predicted path never enters the workspace in time, or no candidate has a converged
+    /// inverse kinematics within the joint limits.
+    #[error("no reachable catch point among {candidates} candidates on the predicted path")]
+    Unreachable {
+        /// Candidates inside the workspace that were tried.
+        candidates: usize,
+    },
+    /// There is no flight estimate to select on (none yet, or the ball rolls: a rolling ball is
+    /// caught on the goal line, paper V-D).
+    #[error("no flight estimate to select a catch point on")]
+    NoFlightEstimate,
+    /// The flight could not be integrated.
+    #[error(transparent)]
+    Flight(#[from] AdvanceError),
+}
+
+/// The camera's current state, for the time scaling.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CameraMotion {
+    /// Camera origin, world frame (m).
+    pub position_in_world: Point3<f64>,
+    /// Its velocity, world frame (m/s).
+    pub velocity_in_world: Vector3<f64>,
+}
+
+/// Picks the catch point on the flight from `p0`, `v0` (V-E), searching from `now_secs +
+/// min_lead_secs` to `horizon_secs`, CLIK warm-started from `q_now`.
+#[allow(clippy::too_many_arguments)] // the paper's inputs, each distinct
+pub fn select_catch_point(
+    robot: &SmartSixOnTrack,
+    model: &BallisticModel,
+    p0: &Point3<f64>,
+    v0: &Vector3<f64>,
+    now_secs: f64,
+    horizon_secs: f64,
+    q_now: &JointVector,
+    camera: &CameraMotion,
+    config: &SelectionConfig,
+) -> Result<CatchPoint, SelectionError> {
+    let centre = Point3::from(Vector3::from(config.workspace_centre_in_world));
+    let step = config.step_secs.max(1e-3);
+    let options = ClikOptions::default();
+    let mut state = BallState::launch(*p0, *v0);
+    let mut t = (now_secs + config.min_lead_secs).max(0.0);
+    let mut q_warm = *q_now;
+    let mut candidates = 0;
+    // (time, ball, velocity, approach, camera, q, manipulability, joint-limit distance)
+    let mut solved = Vec::new();
+    while t <= horizon_secs {
+        model.advance(&mut state, t)?;
+        t += step;
+        let speed = state.velocity.norm();
+        if (state.position - centre).norm() > config.workspace_radius_m || speed < 1e-6 {
+            continue;
+        }
+        candidates += 1;
+        let approach = Unit::new_normalize(-state.velocity);
+        let camera_in_world = state.position - approach.into_inner() * config.ball_from_camera_m;
+        let target = ClikTarget::CameraPositionAndAxis {
+            position_in_world: camera_in_world,
+            approach_in_world: approach,
+        };
+        let Ok(solution) = robot.clik(&target, &q_warm, &options) else {
+            continue;
+        };
+        if robot.check_positions(&solution.q).is_err() {
+            continue;
+        }
+        q_warm = solution.q;
+        solved.push((
+            state.time_secs,
+            state.position,
+            state.velocity,
+            approach,
+            camera_in_world,
+            solution.q,
+            robot.manipulability(&solution.q),
+            robot.joint_limit_distance(&solution.q),
+        ));
+    }
+    let max_manipulability = solved
+        .iter()
+        .map(|c| c.6)
+        .fold(0.0_f64, f64::max)
+        .max(f64::MIN_POSITIVE);
+    let alpha = config.joint_limit_weight.clamp(0.0, 1.0);
+    let quality = |c: &(f64, _, _, _, _, _, f64, f64)| {
+        alpha * (1.0 + 8.0 * c.7) + (1.0 - alpha) * c.6 / max_manipulability
+    };
+    let best = solved
+        .iter()
+        .max_by(|a, b| quality(a).total_cmp(&quality(b)))
+        .ok_or(SelectionError::Unreachable { candidates })?;
+    let (time_secs, ball, velocity, approach, camera_in_world, q, _, _) = *best;
+    let (scaled, arrival) = scale_time(
+        time_secs - now_secs,
+        camera,
+        &camera_in_world,
+        &velocity,
+        config,
+    );
+    Ok(CatchPoint {
+        time_secs,
+        ball_in_world: ball,
+        ball_velocity_in_world: velocity,
+        approach_in_world: approach,
+        camera_in_world,
+        q,
+        quality: quality(best),
+        scaled_time_secs: now_secs + scaled,
+        arrival_velocity_in_world: arrival,
+    })
+}
+
+/// V-E's time scaling of the time to go `duration_secs` (see the module documentation); returns
+/// the scaled time to go and the arrival velocity.
+pub fn scale_time(
+    duration_secs: f64,
+    camera: &CameraMotion,
+    camera_at_catch: &Point3<f64>,
+    ball_velocity: &Vector3<f64>,
+    config: &SelectionConfig,
+) -> (f64, Vector3<f64>) {
+    let t = duration_secs.max(1e-6);
+    let mut arrival = *ball_velocity;
+    let mut scaled = t;
+    let speed = ball_velocity.norm();
+    if speed > config.max_velocity_mps {
+        arrival = ball_velocity * (config.max_velocity_mps / speed);
+        scaled = scaled.max(t * speed / config.max_velocity_mps);
+    }
+    let acceleration = planned_peak_acceleration(t, camera, camera_at_catch, &arrival);
+    if acceleration > config.max_acceleration_mps2 {
+        scaled = scaled.max(t * (acceleration / config.max_acceleration_mps2).sqrt());
+    }
+    (scaled, arrival)
+}
+
+/// The largest acceleration of the cubic from `camera` (position, velocity) now to
+/// `camera_at_catch` with `arrival` after `t`: a cubic's acceleration is linear in time, so it
+/// peaks at an end, `p̈(0) = (6·Δ − 2·t·(2·v₀ + v₁))/t²` and `p̈(t) = (−6·Δ + 2·t·(v₀ + 2·v₁))/t²`.
+pub fn planned_peak_acceleration(
+    t: f64,
+    camera: &CameraMotion,
+    camera_at_catch: &Point3<f64>,
+    arrival: &Vector3<f64>,
+) -> f64 {
+    let delta = camera_at_catch - camera.position_in_world;
+    let v0 = camera.velocity_in_world;
+    let start = (delta * 6.0 - (v0 * 2.0 + arrival) * (2.0 * t)) / (t * t);
+    let end = (-delta * 6.0 + (v0 + arrival * 2.0) * (2.0 * t)) / (t * t);
+    start.norm().max(end.norm())
+}

@@ -1,0 +1,208 @@
+//! Levenberg–Marquardt from the linear start (V-B), the reliability test (V-C) and the
+//! estimator's update contract, against ground-truth throws.
+
+mod common;
+
+use common::{Kind, Noise, measurements, throw};
+use estimator::linear::{LinearConfig, fit_drag_free};
+use estimator::paper::{Pending, Solution, UpdateError};
+use estimator::refine::{RefineConfig, ReliabilityConfig, refine, reliability_test};
+use estimator::{PaperConfig, PaperEstimator};
+use nalgebra::Vector2;
+
+const NOISE_FREE: Noise = Noise {
+    sigma_px: 0.0,
+    outlier_fraction: 0.0,
+};
+
+#[test]
+fn refinement_from_the_linear_start_converges_to_the_true_throw_with_drag_and_bounce() {
+    for (kind, seed) in [(Kind::Flying, 1), (Kind::Flying, 2), (Kind::Bouncing, 3)] {
+        let throw = throw(kind, seed);
+        let common::Truth::Flight { p0, v0 } = throw.truth else {
+            unreachable!("flying and bouncing throws have a flight truth")
+        };
+        let (ms, _) = measurements(&throw, throw.catch_secs - 0.15, NOISE_FREE, seed);
+        let g = throw.model.gravity();
+        // The linear start sees only the first n_l rays and neglects drag: it is off by cm.
+        let linear = fit_drag_free(&ms[..45], &g, &LinearConfig::default()).unwrap();
+        let linear_error = (linear.p0_in_world - p0).norm() + (linear.v0_in_world - v0).norm();
+        let active = vec![true; ms.len()];
+        let refined = refine(
+            &throw.model,
+            &ms,
+            &active,
+            (linear.p0_in_world, linear.v0_in_world),
+            &RefineConfig::default(),
+        )
+        .unwrap();
+        let error = (refined.p0_in_world - p0).norm() + (refined.v0_in_world - v0).norm();
+        eprintln!("{kind:?} {seed}: linear error {linear_error:.2e}, refined {error:.2e}");
+        assert!(refined.converged);
+        assert!(error < 1e-5, "{kind:?}: refined error {error}");
+        assert!(linear_error > 100.0 * error);
+    }
+}
+
+#[test]
+fn reliability_test_excludes_incoherent_residuals_and_readmits_them_when_they_fit_again() {
+    let config = ReliabilityConfig::default();
+    // Noise around 1e-3 with one residual ten times larger.
+    let mut norms: Vec<f64> = (0..40)
+        .map(|k| 1e-3 * (1.0 + 0.2 * ((k % 5) as f64 - 2.0)))
+        .collect();
+    norms[17] = 1e-2;
+    let mut active = vec![true; norms.len()];
+    let test = reliability_test(&norms, &mut active, &config);
+    assert_eq!(test.rejected, 1);
+    assert!(test.changed);
+    assert!(!active[17]);
+    assert!(active.iter().enumerate().all(|(k, a)| *a == (k != 17)));
+    // The next solve fits it: it comes back.
+    norms[17] = 1e-3;
+    let test = reliability_test(&norms, &mut active, &config);
+    assert_eq!(test.rejected, 0);
+    assert!(test.changed);
+    assert!(active.iter().all(|a| *a));
+}
+
+#[test]
+fn reliability_test_keeps_a_near_perfect_fit_whole() {
+    let norms: Vec<f64> = (0..40).map(|k| 1e-9 * k as f64).collect();
+    let mut active = vec![true; norms.len()];
+    let test = reliability_test(&norms, &mut active, &ReliabilityConfig::default());
+    assert_eq!(test.rejected, 0);
+}
+
+#[test]
+fn estimator_collects_n_l_measurements_then_estimates_and_counts_them() {
+    let throw = throw(Kind::Flying, 7);
+    let noise = Noise {
+        sigma_px: 0.2,
+        outlier_fraction: 0.0,
+    };
+    let (ms, _) = measurements(&throw, 0.6, noise, 7);
+    let mut sut = PaperEstimator::new(PaperConfig::default()).unwrap();
+    for (k, m) in ms.iter().enumerate().take(44) {
+        assert!(sut.update(*m, m.time_secs).unwrap().is_none());
+        assert_eq!(
+            sut.pending(),
+            &Pending::Collecting {
+                have: k + 1,
+                need: 45
+            }
+        );
+    }
+    let first = *sut.update(ms[44], ms[44].time_secs).unwrap().unwrap();
+    assert_eq!(first.solution, Solution::Refined);
+    assert!((40..=45).contains(&first.measurements_used));
+    for m in &ms[45..] {
+        sut.update(*m, m.time_secs).unwrap();
+    }
+    let last = sut.estimate().unwrap();
+    // Used in the last solve, and excluded from the next: the two add up to all measurements
+    // unless the last solve's test changed the set again.
+    let counted = last.measurements_used + last.measurements_rejected;
+    assert!(counted.abs_diff(ms.len()) <= 3, "{counted} of {}", ms.len());
+    assert!(last.measurements_used as f64 >= 0.9 * ms.len() as f64);
+    assert!(!last.is_final);
+    let catch = last.catch.unwrap();
+    assert!((catch.time_secs - throw.catch_secs).abs() < 0.01);
+}
+
+#[test]
+fn estimate_becomes_final_within_the_gripper_closing_time_and_stops_refining() {
+    let throw = throw(Kind::Flying, 8);
+    let (ms, _) = measurements(&throw, throw.catch_secs - 0.05, NOISE_FREE, 8);
+    let mut sut = PaperEstimator::new(PaperConfig::default()).unwrap();
+    let closing = PaperConfig::default().catch.gripper_closing_secs;
+    let mut final_at = None;
+    for chunk in ms.chunks(10) {
+        let now = chunk.last().unwrap().time_secs;
+        let estimate = sut.extend(chunk, now).unwrap().copied();
+        if let Some(e) = estimate
+            && e.is_final
+            && final_at.is_none()
+        {
+            final_at = Some((now, e));
+        }
+    }
+    let (now, frozen) = final_at.expect("the estimate became final");
+    assert!(frozen.catch.unwrap().time_secs - now <= closing);
+    // Measurements after that are kept but the estimate does not change.
+    assert_eq!(sut.estimate().unwrap(), &frozen);
+    assert_eq!(sut.measurements().len(), ms.len());
+}
+
+#[test]
+fn estimator_refuses_measurements_out_of_order_or_not_finite() {
+    let throw = throw(Kind::Flying, 9);
+    let (ms, _) = measurements(&throw, 0.1, NOISE_FREE, 9);
+    let mut sut = PaperEstimator::new(PaperConfig::default()).unwrap();
+    sut.update(ms[3], 0.1).unwrap();
+    assert!(matches!(
+        sut.update(ms[2], 0.1),
+        Err(UpdateError::OutOfOrder { .. })
+    ));
+    let mut bad = ms[4];
+    bad.image_xy = Vector2::new(f64::NAN, 0.0);
+    assert!(matches!(sut.update(bad, 0.1), Err(UpdateError::Invalid(_))));
+    assert!(matches!(
+        sut.update(ms[4], f64::INFINITY),
+        Err(UpdateError::NotFiniteNow { .. })
+    ));
+    // None of the refused measurements was taken.
+    assert_eq!(sut.measurements().len(), 1);
+    sut.reset();
+    assert!(sut.measurements().is_empty());
+    sut.update(ms[0], 0.0).unwrap();
+}
+
+#[test]
+fn config_reads_from_toml_with_paper_defaults_and_refuses_unknown_keys() {
+    let config: PaperConfig =
+        toml::from_str("[linear]\nmin_measurements = 30\n[flight]\nball_mass_kg = 0.05\n").unwrap();
+    assert_eq!(config.linear.min_measurements, 30);
+    assert_eq!(config.flight.ball_mass_kg, 0.05);
+    assert_eq!(config.reliability, ReliabilityConfig::default());
+    assert!(toml::from_str::<PaperConfig>("[linear]\nn_l = 45\n").is_err());
+    let mut bad = PaperConfig::default();
+    bad.catch.gripper_closing_secs = -1.0;
+    assert!(PaperEstimator::new(bad).is_err());
+}
+
+#[test]
+fn rolling_fit_recovers_the_true_path_and_goal_crossing_from_noise_free_rays() {
+    use estimator::rolling::{RollingConfig, fit_rolling};
+    let throw = throw(Kind::Rolling, 21);
+    let common::Truth::Rolling(truth) = throw.truth else {
+        unreachable!("a rolling throw has a rolling truth")
+    };
+    let (ms, _) = measurements(&throw, throw.catch_secs - 0.15, NOISE_FREE, 21);
+    let active = vec![true; ms.len()];
+    let fit = fit_rolling(&ms, &active, truth.height_m, &RollingConfig::default()).unwrap();
+    assert!(fit.residual_rms < 1e-9, "{}", fit.residual_rms);
+    for x in [1.0, 3.0, 6.0] {
+        let y = truth.path[0] + truth.path[1] * x + truth.path[2] * x * x;
+        assert!((fit.y_at(x) - y).abs() < 1e-7);
+    }
+    let crossing = fit.goal_crossing_secs(common::GOAL_X_M, 0.0).unwrap();
+    assert!((crossing - throw.catch_secs).abs() < 1e-7);
+    // A ball that stops short of the goal never crosses it.
+    let mut short = fit;
+    short.timing[2] = 5.0;
+    assert!(short.goal_crossing_secs(common::GOAL_X_M, 0.0).is_none());
+}
+
+#[test]
+fn a_flying_ball_is_never_fitted_as_rolling_because_its_rays_miss_the_floor() {
+    use estimator::rolling::{RollingConfig, floor_point};
+    let throw = throw(Kind::Flying, 22);
+    let (ms, _) = measurements(&throw, throw.catch_secs - 0.15, NOISE_FREE, 22);
+    let height = throw.model.contact_height_m();
+    let off = ms
+        .iter()
+        .filter(|m| floor_point(m, height, &RollingConfig::default()).is_none())
+        .count();
+    assert!(off as f64 > PaperConfig::default().max_off_floor_fraction * ms.len() as f64);
+}

@@ -1,0 +1,174 @@
+//! Catch point selection (V-E) against the arm's forward kinematics and joint limits, and the
+//! time scaling against the cubic it scales.
+
+mod common;
+
+use common::{Kind, throw};
+use estimator::select::{
+    CameraMotion, SelectionConfig, planned_peak_acceleration, scale_time, select_catch_point,
+};
+use nalgebra::{Point3, Vector3};
+use proptest::prelude::*;
+use shared_types::flight::BallState;
+use shared_types::kinematics::{JointVector, SmartSixOnTrack};
+
+#[test]
+fn selected_catch_points_are_reachable_within_joint_limits_and_on_the_path() {
+    let robot = SmartSixOnTrack::default();
+    let q_start = JointVector::from([0.0, 0.3, -1.0, 0.0, 0.5, 0.0, 0.0]);
+    let camera = CameraMotion {
+        position_in_world: Point3::from(robot.world_from_camera(&q_start).translation.vector),
+        velocity_in_world: Vector3::zeros(),
+    };
+    for seed in [31, 32, 33] {
+        let throw = throw(Kind::Flying, seed);
+        let common::Truth::Flight { p0, v0 } = throw.truth else {
+            unreachable!("a flying throw has a flight truth")
+        };
+        let config = SelectionConfig::default();
+        let now = 0.4;
+        let chosen = select_catch_point(
+            &robot,
+            &throw.model,
+            &p0,
+            &v0,
+            now,
+            2.0,
+            &q_start,
+            &camera,
+            &config,
+        )
+        .unwrap();
+        robot.check_positions(&chosen.q).unwrap();
+        let pose = robot.world_from_camera(&chosen.q);
+        let reached = Point3::from(pose.translation.vector);
+        assert!((reached - chosen.camera_in_world).norm() < 1e-4);
+        let axis = pose.rotation * Vector3::z();
+        assert!(axis.dot(&chosen.approach_in_world) > 1.0 - 1e-6);
+        // The ball is on the true path at t×, in front of the camera along the axis.
+        let truth = throw
+            .model
+            .state_at(&BallState::launch(p0, v0), chosen.time_secs)
+            .unwrap();
+        assert!((truth.position - chosen.ball_in_world).norm() < 1e-9);
+        let in_front = pose.inverse_transform_point(&chosen.ball_in_world);
+        assert!(
+            (in_front.coords - Vector3::new(0.0, 0.0, config.ball_from_camera_m)).norm() < 1e-4
+        );
+        assert!(chosen.time_secs >= now + config.min_lead_secs);
+        assert!(chosen.scaled_time_secs >= chosen.time_secs);
+    }
+}
+
+#[test]
+fn the_estimator_selects_its_catch_point_on_its_own_flight_estimate() {
+    use common::{Noise, measurements};
+    use estimator::{PaperConfig, PaperEstimator};
+    let robot = SmartSixOnTrack::default();
+    let q_start = JointVector::from([0.0, 0.3, -1.0, 0.0, 0.5, 0.0, 0.0]);
+    let camera = CameraMotion {
+        position_in_world: Point3::from(robot.world_from_camera(&q_start).translation.vector),
+        velocity_in_world: Vector3::zeros(),
+    };
+    let throw = throw(Kind::Flying, 34);
+    let mut sut = PaperEstimator::new(PaperConfig::default()).unwrap();
+    assert!(
+        sut.select_catch_point(&robot, &q_start, &camera, 0.0)
+            .is_err()
+    );
+    let noise = Noise {
+        sigma_px: 0.2,
+        outlier_fraction: 0.0,
+    };
+    let (ms, _) = measurements(&throw, 0.5, noise, 34);
+    sut.extend(&ms, 0.5).unwrap();
+    let chosen = sut
+        .select_catch_point(&robot, &q_start, &camera, 0.5)
+        .unwrap();
+    let truth = throw.position(chosen.time_secs);
+    assert!((truth - chosen.ball_in_world).norm() < 0.02);
+    robot.check_positions(&chosen.q).unwrap();
+}
+
+/// The cubic `p(s) = a + b·s + c·s² + d·s³` with the given end positions and velocities,
+/// its acceleration sampled along `[0, t]`.
+fn sampled_peak_acceleration(
+    t: f64,
+    p0: Vector3<f64>,
+    v0: Vector3<f64>,
+    p1: Vector3<f64>,
+    v1: Vector3<f64>,
+) -> f64 {
+    // Solve the 2×2 system for c, d: p1 = p0 + v0·t + c·t² + d·t³, v1 = v0 + 2c·t + 3d·t².
+    let r1 = p1 - p0 - v0 * t;
+    let r2 = v1 - v0;
+    let d = (r2 * t - r1 * 2.0) / (t * t * t);
+    let c = (r1 - d * (t * t * t)) / (t * t);
+    (0..=1000)
+        .map(|i| {
+            let s = t * i as f64 / 1000.0;
+            (c * 2.0 + d * (6.0 * s)).norm()
+        })
+        .fold(0.0, f64::max)
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig {
+        cases: 64,
+        failure_persistence: None,
+        ..ProptestConfig::default()
+    })]
+
+    #[test]
+    fn peak_planned_acceleration_is_the_cubics_largest(
+        t in 0.1..1.5f64,
+        p0 in prop::array::uniform3(-1.0..1.0f64),
+        v0 in prop::array::uniform3(-2.0..2.0f64),
+        p1 in prop::array::uniform3(-1.0..1.0f64),
+        v1 in prop::array::uniform3(-3.0..3.0f64),
+    ) {
+        let camera = CameraMotion {
+            position_in_world: Point3::from(Vector3::from(p0)),
+            velocity_in_world: Vector3::from(v0),
+        };
+        let peak = planned_peak_acceleration(t, &camera, &Point3::from(Vector3::from(p1)), &Vector3::from(v1));
+        let sampled = sampled_peak_acceleration(t, p0.into(), v0.into(), p1.into(), v1.into());
+        prop_assert!((peak - sampled).abs() <= 1e-9 * peak.max(1.0));
+    }
+
+    #[test]
+    fn time_scaling_brings_a_rest_to_rest_move_to_exactly_a_max(
+        t in 0.05..1.0f64,
+        distance in prop::array::uniform3(-1.5..1.5f64),
+    ) {
+        let config = SelectionConfig::default();
+        let camera = CameraMotion { position_in_world: Point3::origin(), velocity_in_world: Vector3::zeros() };
+        let target = Point3::from(Vector3::from(distance));
+        let (scaled, arrival) = scale_time(t, &camera, &target, &Vector3::zeros(), &config);
+        prop_assert_eq!(arrival, Vector3::zeros());
+        // A rest-to-rest cubic peaks at 6·‖Δ‖/t², so scaling t by √(a/a_max) meets a_max.
+        let before = 6.0 * target.coords.norm() / (t * t);
+        let after = 6.0 * target.coords.norm() / (scaled * scaled);
+        if before > config.max_acceleration_mps2 {
+            prop_assert!((after - config.max_acceleration_mps2).abs() < 1e-9 * config.max_acceleration_mps2);
+        } else {
+            prop_assert_eq!(scaled, t);
+        }
+    }
+
+    #[test]
+    fn a_ball_faster_than_v_max_is_met_at_v_max_along_its_direction_and_later(
+        speed in 2.5..10.0f64,
+        direction in prop::array::uniform3(-1.0..1.0f64),
+    ) {
+        let direction = Vector3::from(direction);
+        prop_assume!(direction.norm() > 0.1);
+        let velocity = direction.normalize() * speed;
+        let config = SelectionConfig::default();
+        let camera = CameraMotion { position_in_world: Point3::origin(), velocity_in_world: Vector3::zeros() };
+        let (scaled, arrival) = scale_time(0.5, &camera, &Point3::new(0.3, 0.0, 0.0), &velocity, &config);
+        prop_assert!((arrival.norm() - config.max_velocity_mps).abs() < 1e-12);
+        prop_assert!(arrival.normalize().dot(&velocity.normalize()) > 1.0 - 1e-12);
+        prop_assert!(scaled >= 0.5 * speed / config.max_velocity_mps - 1e-12);
+    }
+}
