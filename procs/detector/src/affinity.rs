@@ -1,0 +1,379 @@
+//! Evaluation of the affinity A_r along a row of centres (eq. 5–6), portable and AVX2.
+
+use serde::Deserialize;
+use thiserror::Error;
+
+/// How the inner sums of eq. 5 are evaluated. [`Evaluation::Portable`] and
+/// [`Evaluation::Avx2`] perform the same `f32` multiplications and additions in the same
+/// order for each centre, so they give bit-identical affinities; [`Evaluation::Avx2Fma`]
+/// fuses them, which rounds less often and so can differ in the last bits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Evaluation {
+    /// Plain Rust over row slices, which the compiler vectorises for the baseline target.
+    Portable,
+    /// Explicit 256-bit AVX2 intrinsics, 32 centres per pass over the kernel, without fused
+    /// multiply–add: bit-identical to the portable path.
+    Avx2,
+    /// As `Avx2` with fused multiply–add (q = u_y·w_y + u_x·w_x and A += q² each in one
+    /// rounding): the fastest path, equal to the others to within float rounding.
+    Avx2Fma,
+}
+
+/// Why an [`Evaluation`] cannot be used.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+pub enum EvaluationError {
+    /// The processor running this program lacks the instructions the path needs.
+    #[error("the {0:?} evaluation path needs instructions this processor does not have")]
+    Unsupported(Evaluation),
+}
+
+impl Evaluation {
+    /// The fastest path this processor supports, detected at run time.
+    pub fn fastest_available() -> Self {
+        [Self::Avx2Fma, Self::Avx2]
+            .into_iter()
+            .find(|e| e.is_available())
+            .unwrap_or(Self::Portable)
+    }
+
+    /// Whether this processor can run the path.
+    pub fn is_available(self) -> bool {
+        match self {
+            Self::Portable => true,
+            #[cfg(target_arch = "x86_64")]
+            Self::Avx2 => std::arch::is_x86_feature_detected!("avx2"),
+            #[cfg(target_arch = "x86_64")]
+            Self::Avx2Fma => {
+                std::arch::is_x86_feature_detected!("avx2")
+                    && std::arch::is_x86_feature_detected!("fma")
+            }
+            #[cfg(not(target_arch = "x86_64"))]
+            Self::Avx2 | Self::Avx2Fma => false,
+        }
+    }
+
+    /// `self` if it is available, else [`EvaluationError::Unsupported`].
+    pub fn checked(self) -> Result<Self, EvaluationError> {
+        if self.is_available() {
+            Ok(self)
+        } else {
+            Err(EvaluationError::Unsupported(self))
+        }
+    }
+}
+
+/// A kernel K_r laid out for one channel buffer: the linear offsets of its points for the
+/// buffer's row pitch, with their radial unit vectors.
+pub(crate) struct PlacedKernel<'a> {
+    pub offsets: &'a [isize],
+    pub wx: &'a [f32],
+    pub wy: &'a [f32],
+    pub min_offset: isize,
+    pub max_offset: isize,
+}
+
+/// Writes into `out[i]` the affinity (eq. 5)
+///
+/// A_r = 1/(4p) · Σₖ (u_kx·w_kx + u_ky·w_ky)²
+///
+/// of the centre at linear index `base + i` of the channel buffers `cx`, `cy` (C_X, C_Y),
+/// where u_k is C at that centre plus the k-th offset of `kernel` and w_k its unit vector.
+/// `evaluation` must be available (see [`Evaluation::checked`]).
+pub(crate) fn affinity_row(
+    evaluation: Evaluation,
+    cx: &[f32],
+    cy: &[f32],
+    base: usize,
+    kernel: &PlacedKernel<'_>,
+    out: &mut [f32],
+) {
+    let n = kernel.offsets.len();
+    assert!(n > 0 && kernel.wx.len() == n && kernel.wy.len() == n);
+    // Every load below stays inside both buffers; the AVX2 paths rely on this check.
+    let lo = base as isize + kernel.min_offset;
+    let hi = base as isize + kernel.max_offset + out.len() as isize;
+    assert!(lo >= 0 && hi as usize <= cx.len() && hi as usize <= cy.len());
+    assert!(evaluation.is_available());
+    match evaluation {
+        Evaluation::Portable => row_portable(cx, cy, base, kernel, out),
+        // SAFETY (both): the instructions are present (checked above) and all loads are in
+        // bounds (checked above: every offset lies in [min_offset, max_offset]).
+        #[cfg(target_arch = "x86_64")]
+        Evaluation::Avx2 => unsafe { avx2::row(cx, cy, base, kernel, out) },
+        #[cfg(target_arch = "x86_64")]
+        Evaluation::Avx2Fma => unsafe { avx2::row_fma(cx, cy, base, kernel, out) },
+        #[cfg(not(target_arch = "x86_64"))]
+        Evaluation::Avx2 | Evaluation::Avx2Fma => row_portable(cx, cy, base, kernel, out),
+    }
+}
+
+fn row_portable(cx: &[f32], cy: &[f32], base: usize, kernel: &PlacedKernel<'_>, out: &mut [f32]) {
+    // Centres in blocks that stay in L1 while the kernel is swept over them.
+    const BLOCK: usize = 64;
+    let inv_n = 1.0 / kernel.offsets.len() as f32;
+    for (b, acc) in out.chunks_mut(BLOCK).enumerate() {
+        acc.fill(0.0);
+        let len = acc.len();
+        let start = base + b * BLOCK;
+        for ((&off, &a), &c) in kernel.offsets.iter().zip(kernel.wx).zip(kernel.wy) {
+            let s = (start as isize + off) as usize;
+            let ux = &cx[s..s + len];
+            let uy = &cy[s..s + len];
+            for i in 0..len {
+                let q = ux[i] * a + uy[i] * c;
+                acc[i] += q * q;
+            }
+        }
+        for v in acc.iter_mut() {
+            *v *= inv_n;
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use super::PlacedKernel;
+    use std::arch::x86_64::*;
+
+    /// q = u·w, separately rounded (as the portable path) or fused.
+    #[inline(always)]
+    unsafe fn dot<const FUSED: bool>(ux: __m256, wx: __m256, uy: __m256, wy: __m256) -> __m256 {
+        // SAFETY: the callers enable AVX2, and FMA when FUSED.
+        unsafe {
+            if FUSED {
+                _mm256_fmadd_ps(uy, wy, _mm256_mul_ps(ux, wx))
+            } else {
+                _mm256_add_ps(_mm256_mul_ps(ux, wx), _mm256_mul_ps(uy, wy))
+            }
+        }
+    }
+
+    /// acc + q², separately rounded or fused.
+    #[inline(always)]
+    unsafe fn add_square<const FUSED: bool>(acc: __m256, q: __m256) -> __m256 {
+        // SAFETY: the callers enable AVX2, and FMA when FUSED.
+        unsafe {
+            if FUSED {
+                _mm256_fmadd_ps(q, q, acc)
+            } else {
+                _mm256_add_ps(acc, _mm256_mul_ps(q, q))
+            }
+        }
+    }
+
+    /// The row with AVX2, bit-identical to the portable path.
+    ///
+    /// SAFETY: AVX2 must be present, and `base + i + offset` must index both buffers for
+    /// every `i < out.len()` and every offset of the kernel.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn row(
+        cx: &[f32],
+        cy: &[f32],
+        base: usize,
+        kernel: &PlacedKernel<'_>,
+        out: &mut [f32],
+    ) {
+        // SAFETY: the caller's contract.
+        unsafe { body::<false>(cx, cy, base, kernel, out) }
+    }
+
+    /// The row with AVX2 and fused multiply–add.
+    ///
+    /// SAFETY: AVX2 and FMA must be present; the bounds as for [`row`].
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn row_fma(
+        cx: &[f32],
+        cy: &[f32],
+        base: usize,
+        kernel: &PlacedKernel<'_>,
+        out: &mut [f32],
+    ) {
+        // SAFETY: the caller's contract.
+        unsafe { body::<true>(cx, cy, base, kernel, out) }
+    }
+
+    #[inline(always)]
+    unsafe fn body<const FUSED: bool>(
+        cx: &[f32],
+        cy: &[f32],
+        base: usize,
+        kernel: &PlacedKernel<'_>,
+        out: &mut [f32],
+    ) {
+        let n = out.len();
+        let inv_n = 1.0 / kernel.offsets.len() as f32;
+        let (px, py) = (cx.as_ptr(), cy.as_ptr());
+        let o = out.as_mut_ptr();
+        let points = || kernel.offsets.iter().zip(kernel.wx).zip(kernel.wy);
+        let mut i = 0;
+        // SAFETY (whole block): the caller guarantees that base + i + offset stays within
+        // both buffers for every i < n and every offset of the kernel.
+        unsafe {
+            let inv = _mm256_set1_ps(inv_n);
+            // Four registers of 8 centres at a time (eq. 6, with the partial sums z_i
+            // spread over lanes): q = u·w, then A += q².
+            while i + 32 <= n {
+                let mut acc = [_mm256_setzero_ps(); 4];
+                for ((&off, &wx), &wy) in points() {
+                    let s = ((base + i) as isize + off) as usize;
+                    let (bx, by) = (_mm256_set1_ps(wx), _mm256_set1_ps(wy));
+                    for (k, a) in acc.iter_mut().enumerate() {
+                        let ux = _mm256_loadu_ps(px.add(s + 8 * k));
+                        let uy = _mm256_loadu_ps(py.add(s + 8 * k));
+                        *a = add_square::<FUSED>(*a, dot::<FUSED>(ux, bx, uy, by));
+                    }
+                }
+                for (k, a) in acc.iter().enumerate() {
+                    _mm256_storeu_ps(o.add(i + 8 * k), _mm256_mul_ps(*a, inv));
+                }
+                i += 32;
+            }
+            // The rest in registers of 8; a last partial register is moved back to overlap
+            // the previous one, recomputing some centres to identical values.
+            while i < n && n >= 8 {
+                let at = i.min(n - 8);
+                let mut a = _mm256_setzero_ps();
+                for ((&off, &wx), &wy) in points() {
+                    let s = ((base + at) as isize + off) as usize;
+                    let ux = _mm256_loadu_ps(px.add(s));
+                    let uy = _mm256_loadu_ps(py.add(s));
+                    let q = dot::<FUSED>(ux, _mm256_set1_ps(wx), uy, _mm256_set1_ps(wy));
+                    a = add_square::<FUSED>(a, q);
+                }
+                _mm256_storeu_ps(o.add(at), _mm256_mul_ps(a, inv));
+                i = at + 8;
+            }
+        }
+        // Rows shorter than a register, with the same scalar operations in the same order.
+        while i < n {
+            let mut acc = 0.0f32;
+            for ((&off, &wx), &wy) in points() {
+                let s = ((base + i) as isize + off) as usize;
+                if FUSED {
+                    let q = cy[s].mul_add(wy, cx[s] * wx);
+                    acc = q.mul_add(q, acc);
+                } else {
+                    let q = cx[s] * wx + cy[s] * wy;
+                    acc += q * q;
+                }
+            }
+            out[i] = acc * inv_n;
+            i += 1;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kernel::CircleKernel;
+
+    fn placed(kernel: &CircleKernel, stride: usize) -> (Vec<isize>, isize, isize) {
+        let offsets: Vec<isize> = kernel
+            .dx
+            .iter()
+            .zip(&kernel.dy)
+            .map(|(&dx, &dy)| dy as isize * stride as isize + dx as isize)
+            .collect();
+        let (lo, hi) = (
+            *offsets.iter().min().unwrap(),
+            *offsets.iter().max().unwrap(),
+        );
+        (offsets, lo, hi)
+    }
+
+    /// A field of unit vectors pointing away from (x0, y0): every circle around it is a
+    /// perfect radial pattern, so A_r there is 1, and for a uniform field (a straight edge)
+    /// A_r is the mean of cos² over the circle, ½ up to the discretisation.
+    #[test]
+    fn radial_field_gives_unit_affinity_and_uniform_field_one_half() {
+        let (w, h) = (41usize, 41usize);
+        let (x0, y0) = (20.0f64, 20.0f64);
+        let mut cx = vec![0.0f32; w * h];
+        let mut cy = vec![0.0f32; w * h];
+        for y in 0..h {
+            for x in 0..w {
+                let (dx, dy) = (x as f64 - x0, y as f64 - y0);
+                let n = dx.hypot(dy).max(1e-12);
+                cx[y * w + x] = (dx / n) as f32;
+                cy[y * w + x] = (dy / n) as f32;
+            }
+        }
+        let uniform_x = vec![1.0f32; w * h];
+        let zeros = vec![0.0f32; w * h];
+        for r in [3usize, 7, 12] {
+            let k = CircleKernel::new(r);
+            let (offsets, lo, hi) = placed(&k, w);
+            let kernel = PlacedKernel {
+                offsets: &offsets,
+                wx: &k.wx,
+                wy: &k.wy,
+                min_offset: lo,
+                max_offset: hi,
+            };
+            let mut out = [0.0f32; 1];
+            let all = [Evaluation::Portable, Evaluation::Avx2, Evaluation::Avx2Fma];
+            for evaluation in all.into_iter().filter(|e| e.is_available()) {
+                affinity_row(evaluation, &cx, &cy, 20 * w + 20, &kernel, &mut out);
+                assert!((out[0] - 1.0).abs() < 1e-5);
+                affinity_row(
+                    evaluation,
+                    &uniform_x,
+                    &zeros,
+                    20 * w + 20,
+                    &kernel,
+                    &mut out,
+                );
+                // Σ cos²θ over the symmetric digital circle: ½ within the digital error.
+                assert!((out[0] - 0.5).abs() < 0.02, "r = {r}: {}", out[0]);
+            }
+        }
+    }
+
+    #[test]
+    fn avx2_is_bit_identical_to_portable_and_fused_agrees_to_rounding() {
+        let (w, h) = (97usize, 40usize);
+        let mut s = 0x1234_5678_u32;
+        let mut next = || {
+            s ^= s << 13;
+            s ^= s >> 17;
+            s ^= s << 5;
+            (s as f32 / u32::MAX as f32) * 2.0 - 1.0
+        };
+        let cx: Vec<f32> = (0..w * h).map(|_| next()).collect();
+        let cy: Vec<f32> = (0..w * h).map(|_| next()).collect();
+        for r in [2usize, 5, 9, 14] {
+            let k = CircleKernel::new(r);
+            let (offsets, lo, hi) = placed(&k, w);
+            let kernel = PlacedKernel {
+                offsets: &offsets,
+                wx: &k.wx,
+                wy: &k.wy,
+                min_offset: lo,
+                max_offset: hi,
+            };
+            // Row lengths that exercise the 32-wide, 8-wide, overlapping and scalar parts.
+            for len in [1usize, 7, 8, 9, 31, 32, 45, 97 - 2 * r] {
+                let base = r * w + r;
+                let mut portable = vec![0.0f32; len];
+                affinity_row(Evaluation::Portable, &cx, &cy, base, &kernel, &mut portable);
+                if Evaluation::Avx2.is_available() {
+                    let mut avx2 = vec![1.0f32; len];
+                    affinity_row(Evaluation::Avx2, &cx, &cy, base, &kernel, &mut avx2);
+                    for (p, a) in portable.iter().zip(&avx2) {
+                        assert_eq!(p.to_bits(), a.to_bits());
+                    }
+                }
+                if Evaluation::Avx2Fma.is_available() {
+                    let mut fused = vec![1.0f32; len];
+                    affinity_row(Evaluation::Avx2Fma, &cx, &cy, base, &kernel, &mut fused);
+                    for (p, f) in portable.iter().zip(&fused) {
+                        // A sum of 4p non-negative terms: relative error of a few ulps.
+                        assert!((p - f).abs() <= 1e-5 * p.abs().max(1e-3), "{p} vs {f}");
+                    }
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,322 @@
+//! The detector's configuration, with the paper's values (section VIII-A) as defaults.
+
+use serde::Deserialize;
+use thiserror::Error;
+
+use crate::affinity::Evaluation;
+
+/// Everything the detector can be tuned with. Unknown keys are refused; missing keys take
+/// the defaults below.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DetectorConfig {
+    /// r⁻ of the first, full-frame detection, in pixels. Default 10: with the paper's ball
+    /// and lens, 10–14 px is a ball 5–6 m away (VIII-A).
+    pub radius_min_px: usize,
+    /// r⁺ of the first, full-frame detection, in pixels. Default 14 (VIII-A).
+    pub radius_max_px: usize,
+    /// Largest radius followed while tracking, in pixels: the ball grows as it approaches.
+    /// Default 64, a 9 cm ball at about 0.8 m with the paper's lens.
+    pub track_radius_max_px: usize,
+    /// α_min: least affinity A_r (eq. 3) of a candidate, in [0, 1]. Default 0.6: random
+    /// gradient directions average ½·|C|² (see `affinity`), a clean circle is near 1.
+    pub alpha_min: f32,
+    /// Least affinity of a candidate on the subsampled image of the pyramid, where the
+    /// coarser circle fits the edge less well. Default 0.45.
+    pub alpha_min_coarse: f32,
+    /// Most circles reported per frame, best first. Default 3.
+    pub max_candidates: usize,
+    /// Most candidates of the subsampled image confirmed at full resolution. Default 8.
+    pub coarse_candidates: usize,
+    /// Two candidates closer than this many times the larger radius are one circle; only
+    /// the better is kept (non-maximum suppression). Default 1.
+    pub nms_radius_factor: f64,
+    /// Halvings of the image for the first detection (IV-C): 0 searches the full image, L
+    /// searches every 2^L-th row and column and confirms at full resolution. Default 1.
+    pub pyramid_levels: u32,
+    /// The tracking window (IV-C).
+    pub window: WindowConfig,
+    /// The sub-pixel refinement (IV-D).
+    pub subpixel: SubpixelConfig,
+    /// Forces an evaluation path; `None` takes the fastest the processor supports.
+    pub evaluation: Option<Evaluation>,
+}
+
+impl Default for DetectorConfig {
+    fn default() -> Self {
+        Self {
+            radius_min_px: 10,
+            radius_max_px: 14,
+            track_radius_max_px: 64,
+            alpha_min: 0.6,
+            alpha_min_coarse: 0.45,
+            max_candidates: 3,
+            coarse_candidates: 8,
+            nms_radius_factor: 1.0,
+            pyramid_levels: 1,
+            window: WindowConfig::default(),
+            subpixel: SubpixelConfig::default(),
+            evaluation: None,
+        }
+    }
+}
+
+/// The square region searched once the ball is tracked (IV-C): placed at the position
+/// predicted from the previous position and velocity, sized from the previous radius.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WindowConfig {
+    /// Smallest side of the window, in pixels. Default 38, the paper's window after the
+    /// first detection (VIII-A).
+    pub min_side_px: usize,
+    /// Side of the window per previous ball diameter (the safety factor). Default 1.6, so a
+    /// 12 px ball gets the paper's 38 px window.
+    pub side_per_diameter: f64,
+    /// Radii searched on each side of the predicted radius, in pixels. Default 2.
+    pub radius_margin_px: usize,
+    /// Least travel of the centre the window allows around the prediction, in pixels; the
+    /// window grows when the side above would leave less. Default 3.
+    pub min_centre_slack_px: usize,
+}
+
+impl Default for WindowConfig {
+    fn default() -> Self {
+        Self {
+            min_side_px: 38,
+            side_per_diameter: 1.6,
+            radius_margin_px: 2,
+            min_centre_slack_px: 3,
+        }
+    }
+}
+
+/// The sub-pixel refinement of IV-D.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SubpixelConfig {
+    /// Whether circles are refined at all. Default true.
+    pub enabled: bool,
+    /// Whether a candidate the refinement fails on is dropped. Default true: the affinity
+    /// measures only the purity of radial gradients, so any smooth blob of faint texture can
+    /// score like a ball; a ball also has a real intensity step (at least `min_edge_step`) in
+    /// at least `min_points` directions.
+    pub verify: bool,
+    /// n_d, radial directions searched for the contour. Default 48.
+    pub directions: usize,
+    /// Points whose distance from the fitted circle departs from the mean by more than this
+    /// many standard deviations are discarded, and the fit repeated. Default 2.5.
+    pub rejection_factor: f64,
+    /// Fewest contour points a fit may rest on. Default 18, over a third of the default
+    /// directions: a ball shows its edge nearly all around, clutter only in places.
+    pub min_points: usize,
+    /// Least half-width of the band searched around the radius, in pixels. Default 4: the
+    /// integer radius can fall short of the edge, because the smooth shading inside a
+    /// sphere also has radial gradients.
+    pub search_half_width_min_px: f64,
+    /// Half-width of that band per pixel of radius. Default 0.3.
+    pub search_half_width_fraction: f64,
+    /// Least intensity step across one pixel for an edge, in grey levels. Default 8.
+    pub min_edge_step: f32,
+    /// Largest RMS distance of the contour points from their fitted circle, in pixels.
+    /// Default 0.6: a ball's edge is circular to a fraction of a pixel even when blurred,
+    /// while clutter (bar ends, corners) only approximates a circle.
+    pub max_residual_px: f64,
+    /// Contour searches, each from the previous fit. Default 2.
+    pub passes: usize,
+}
+
+impl Default for SubpixelConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            verify: true,
+            directions: 48,
+            rejection_factor: 2.5,
+            min_points: 18,
+            search_half_width_min_px: 4.0,
+            search_half_width_fraction: 0.3,
+            min_edge_step: 8.0,
+            max_residual_px: 0.6,
+            passes: 2,
+        }
+    }
+}
+
+/// Why a [`DetectorConfig`] is refused.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum ConfigError {
+    /// The radii must satisfy 0 < r⁻ ≤ r⁺ ≤ track maximum.
+    #[error(
+        "radius range {min}..={max} px with tracking up to {track_max} px: need 0 < min ≤ max ≤ track max"
+    )]
+    RadiusRange {
+        /// r⁻ given.
+        min: usize,
+        /// r⁺ given.
+        max: usize,
+        /// Tracking maximum given.
+        track_max: usize,
+    },
+    /// A threshold lies outside [0, 1].
+    #[error("{name} = {value} must lie in [0, 1]")]
+    Threshold {
+        /// Which threshold.
+        name: &'static str,
+        /// The value given.
+        value: f32,
+    },
+    /// A count that must be positive is zero.
+    #[error("{0} must be at least 1")]
+    ZeroCount(&'static str),
+    /// A factor must be finite and positive.
+    #[error("{name} = {value} must be finite and positive")]
+    Factor {
+        /// Which factor.
+        name: &'static str,
+        /// The value given.
+        value: f64,
+    },
+    /// The pyramid is so deep that r⁻ shrinks below 3 px on the smallest image.
+    #[error("{levels} pyramid levels shrink r⁻ = {radius_min} px below 3 px")]
+    PyramidTooDeep {
+        /// Levels given.
+        levels: u32,
+        /// r⁻ given.
+        radius_min: usize,
+    },
+    /// Fewer directions than contour points needed, or fewer than 8.
+    #[error(
+        "{directions} sub-pixel directions: need at least 8 and at least min_points = {min_points}"
+    )]
+    Directions {
+        /// n_d given.
+        directions: usize,
+        /// min_points given.
+        min_points: usize,
+    },
+}
+
+impl DetectorConfig {
+    /// Checks the values against each other.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        if self.radius_min_px == 0
+            || self.radius_min_px > self.radius_max_px
+            || self.radius_max_px > self.track_radius_max_px
+        {
+            return Err(ConfigError::RadiusRange {
+                min: self.radius_min_px,
+                max: self.radius_max_px,
+                track_max: self.track_radius_max_px,
+            });
+        }
+        for (name, value) in [
+            ("alpha_min", self.alpha_min),
+            ("alpha_min_coarse", self.alpha_min_coarse),
+        ] {
+            if !(0.0..=1.0).contains(&value) {
+                return Err(ConfigError::Threshold { name, value });
+            }
+        }
+        for (name, value) in [
+            ("max_candidates", self.max_candidates),
+            ("coarse_candidates", self.coarse_candidates),
+            ("subpixel.passes", self.subpixel.passes),
+        ] {
+            if value == 0 {
+                return Err(ConfigError::ZeroCount(name));
+            }
+        }
+        let s = &self.subpixel;
+        for (name, value) in [
+            ("nms_radius_factor", self.nms_radius_factor),
+            ("window.side_per_diameter", self.window.side_per_diameter),
+            ("subpixel.rejection_factor", s.rejection_factor),
+            (
+                "subpixel.search_half_width_min_px",
+                s.search_half_width_min_px,
+            ),
+            (
+                "subpixel.search_half_width_fraction",
+                s.search_half_width_fraction,
+            ),
+            ("subpixel.min_edge_step", f64::from(s.min_edge_step)),
+            ("subpixel.max_residual_px", s.max_residual_px),
+        ] {
+            if !(value.is_finite() && value > 0.0) {
+                return Err(ConfigError::Factor { name, value });
+            }
+        }
+        if self.pyramid_levels > 0
+            && (self.pyramid_levels >= 8 || self.radius_min_px >> self.pyramid_levels < 3)
+        {
+            return Err(ConfigError::PyramidTooDeep {
+                levels: self.pyramid_levels,
+                radius_min: self.radius_min_px,
+            });
+        }
+        if s.directions < 8 || s.directions < s.min_points {
+            return Err(ConfigError::Directions {
+                directions: s.directions,
+                min_points: s.min_points,
+            });
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_valid_and_match_the_paper() {
+        let sut = DetectorConfig::default();
+        assert_eq!(sut.validate(), Ok(()));
+        assert_eq!((sut.radius_min_px, sut.radius_max_px), (10, 14));
+        assert_eq!(sut.window.min_side_px, 38);
+    }
+
+    #[test]
+    fn partial_toml_takes_defaults_and_unknown_keys_are_refused() {
+        let sut: DetectorConfig =
+            toml::from_str("radius_min_px = 8\n[subpixel]\ndirections = 32\n").unwrap();
+        assert_eq!(sut.radius_min_px, 8);
+        assert_eq!(sut.radius_max_px, 14);
+        assert_eq!(sut.subpixel.directions, 32);
+        assert_eq!(sut.subpixel.passes, 2);
+        assert!(toml::from_str::<DetectorConfig>("radius_mn_px = 8\n").is_err());
+        assert!(toml::from_str::<DetectorConfig>("[window]\nside = 3\n").is_err());
+        let forced: DetectorConfig = toml::from_str("evaluation = \"portable\"\n").unwrap();
+        assert_eq!(forced.evaluation, Some(Evaluation::Portable));
+    }
+
+    #[test]
+    fn inconsistent_values_are_refused() {
+        let bad = DetectorConfig {
+            radius_min_px: 15,
+            ..DetectorConfig::default()
+        };
+        assert!(matches!(
+            bad.validate(),
+            Err(ConfigError::RadiusRange { .. })
+        ));
+        let bad = DetectorConfig {
+            pyramid_levels: 2,
+            ..DetectorConfig::default()
+        };
+        assert!(matches!(
+            bad.validate(),
+            Err(ConfigError::PyramidTooDeep { .. })
+        ));
+        let bad = DetectorConfig {
+            alpha_min: 1.5,
+            ..DetectorConfig::default()
+        };
+        assert!(matches!(bad.validate(), Err(ConfigError::Threshold { .. })));
+        let bad = DetectorConfig {
+            nms_radius_factor: f64::NAN,
+            ..DetectorConfig::default()
+        };
+        assert!(matches!(bad.validate(), Err(ConfigError::Factor { .. })));
+    }
+}

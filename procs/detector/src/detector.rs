@@ -1,0 +1,539 @@
+//! The stateful detector: full-frame first detection through the pyramid, then tracking
+//! windows, sub-pixel refinement, all in buffers allocated at construction.
+
+use thiserror::Error;
+
+use crate::affinity::{Evaluation, EvaluationError};
+use crate::config::{ConfigError, DetectorConfig};
+use crate::image::{GreyImage, subsample};
+use crate::search::{Peak, Searcher, suppress_non_maxima};
+use crate::sobel::Region;
+use crate::subpixel::Refiner;
+
+/// A circle found in an image, in pixels ((0, 0) at the centre of the top-left pixel, x to
+/// the right, y down).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Circle {
+    /// x of the centre.
+    pub x_px: f64,
+    /// y of the centre.
+    pub y_px: f64,
+    /// Radius.
+    pub radius_px: f64,
+    /// Affinity A_r of the integer circle (eq. 3), in [0, 1]: the mean squared radial
+    /// component of the contrast-normalised gradient on the circle.
+    pub score: f32,
+    /// RMS distance of the contour points from the circle when centre and radius come from
+    /// the sub-pixel fit (IV-D); `None` when they are the integer centre pixel and radius.
+    pub fit_residual_px: Option<f64>,
+}
+
+/// How a frame was searched.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SearchKind {
+    /// The whole image, no ball being tracked.
+    FullFrame,
+    /// Only the tracking window, which held the ball.
+    Window,
+    /// The tracking window, which had lost the ball, then the whole image.
+    WindowThenFullFrame,
+}
+
+/// The circles found in one frame, best first, and how they were searched for.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Detection<'a> {
+    /// Circles best first; empty when there is no ball.
+    pub circles: &'a [Circle],
+    /// Which search produced them.
+    pub search: SearchKind,
+}
+
+/// A square search window: the region searched is the square of pixels within `side_px/2`
+/// (rounded down) of the centre pixel, so an odd side, clipped to the image; circles must lie
+/// inside it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SearchWindow {
+    /// x of the window's centre, in pixels.
+    pub x_px: f64,
+    /// y of the window's centre, in pixels.
+    pub y_px: f64,
+    /// Side of the window, in pixels.
+    pub side_px: usize,
+    /// Smallest radius searched, in pixels.
+    pub radius_min_px: usize,
+    /// Largest radius searched, in pixels.
+    pub radius_max_px: usize,
+}
+
+/// Why a [`Detector`] cannot be built.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum DetectorCreateError {
+    /// The configuration is inconsistent.
+    #[error("invalid detector configuration: {0}")]
+    Config(#[from] ConfigError),
+    /// The configured evaluation path cannot run here.
+    #[error(transparent)]
+    Evaluation(#[from] EvaluationError),
+    /// The largest image has no pixels.
+    #[error("largest image size {width}×{height} has no pixels")]
+    EmptyMaxSize {
+        /// Largest width given.
+        width: usize,
+        /// Largest height given.
+        height: usize,
+    },
+}
+
+/// Why a frame cannot be searched.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum DetectError {
+    /// The image exceeds the size the detector was built for.
+    #[error("{width}×{height} image exceeds the detector's maximum of {max_width}×{max_height}")]
+    ImageTooLarge {
+        /// Width of the image.
+        width: usize,
+        /// Height of the image.
+        height: usize,
+        /// Largest width the detector was built for.
+        max_width: usize,
+        /// Largest height the detector was built for.
+        max_height: usize,
+    },
+    /// The frame is older than the previous one.
+    #[error("frame stamp {stamp_nanos} ns precedes the previous frame's {previous_nanos} ns")]
+    StampWentBackwards {
+        /// Stamp of this frame.
+        stamp_nanos: u64,
+        /// Stamp of the previous frame.
+        previous_nanos: u64,
+    },
+    /// The window's centre is not finite, its radii are not 1 ≤ min ≤ max ≤ the largest
+    /// radius the detector tracks, or its side is zero.
+    #[error(
+        "search window at ({x_px}, {y_px}) side {side_px} px radii {radius_min_px}..={radius_max_px} px is invalid (radii must be 1..={radius_limit_px})"
+    )]
+    InvalidWindow {
+        /// x of the window's centre.
+        x_px: f64,
+        /// y of the window's centre.
+        y_px: f64,
+        /// Side given.
+        side_px: usize,
+        /// Smallest radius given.
+        radius_min_px: usize,
+        /// Largest radius given.
+        radius_max_px: usize,
+        /// Largest radius the detector has kernels for.
+        radius_limit_px: usize,
+    },
+}
+
+/// The ball being followed: its last circle and rates of change, per nanosecond.
+#[derive(Debug, Clone, Copy)]
+struct Track {
+    x_px: f64,
+    y_px: f64,
+    radius_px: f64,
+    /// (ẋ, ẏ, ṙ) in px/ns, from the last two detections; zero after the first.
+    rates: (f64, f64, f64),
+    stamp_nanos: u64,
+}
+
+/// The circle detector of section IV. Owns every buffer it needs, sized at construction for
+/// the largest image, and allocates nothing per frame.
+pub struct Detector {
+    config: DetectorConfig,
+    evaluation: Evaluation,
+    max_width: usize,
+    max_height: usize,
+    searcher: Searcher,
+    refiner: Refiner,
+    small: Vec<u8>,
+    coarse: Vec<Peak>,
+    confirmed: Vec<Peak>,
+    kept: Vec<Peak>,
+    circles: Vec<Circle>,
+    track: Option<Track>,
+}
+
+impl Detector {
+    /// Builds a detector for images up to `max_width`×`max_height` pixels.
+    pub fn new(
+        config: DetectorConfig,
+        max_width: usize,
+        max_height: usize,
+    ) -> Result<Self, DetectorCreateError> {
+        config.validate()?;
+        if max_width == 0 || max_height == 0 {
+            return Err(DetectorCreateError::EmptyMaxSize {
+                width: max_width,
+                height: max_height,
+            });
+        }
+        let evaluation = config
+            .evaluation
+            .unwrap_or_else(Evaluation::fastest_available)
+            .checked()?;
+        let step = 1usize << config.pyramid_levels;
+        let small_len = max_width.div_ceil(step) * max_height.div_ceil(step);
+        let confirmed_len = config.coarse_candidates.max(config.max_candidates);
+        Ok(Self {
+            evaluation,
+            max_width,
+            max_height,
+            searcher: Searcher::new(max_width, max_height, config.track_radius_max_px),
+            refiner: Refiner::new(&config.subpixel, config.track_radius_max_px),
+            small: vec![
+                0;
+                if config.pyramid_levels > 0 {
+                    small_len
+                } else {
+                    0
+                }
+            ],
+            coarse: Vec::with_capacity(config.coarse_candidates),
+            confirmed: Vec::with_capacity(confirmed_len),
+            kept: Vec::with_capacity(confirmed_len),
+            circles: Vec::with_capacity(config.max_candidates),
+            track: None,
+            config,
+        })
+    }
+
+    /// The configuration in use.
+    pub fn config(&self) -> &DetectorConfig {
+        &self.config
+    }
+
+    /// The evaluation path in use.
+    pub fn evaluation(&self) -> Evaluation {
+        self.evaluation
+    }
+
+    /// Switches the evaluation path; all paths give identical results.
+    pub fn set_evaluation(&mut self, evaluation: Evaluation) -> Result<(), EvaluationError> {
+        self.evaluation = evaluation.checked()?;
+        Ok(())
+    }
+
+    /// Forgets the tracked ball: the next frame is searched whole.
+    pub fn reset_track(&mut self) {
+        self.track = None;
+    }
+
+    /// Searches one frame taken at `stamp_nanos`: within the tracking window when a ball is
+    /// tracked, falling back to the whole image when the window loses it, and the whole
+    /// image otherwise. The best circle becomes the tracked ball.
+    pub fn detect(
+        &mut self,
+        image: &GreyImage<'_>,
+        stamp_nanos: u64,
+    ) -> Result<Detection<'_>, DetectError> {
+        self.check_size(image)?;
+        let mut search = SearchKind::FullFrame;
+        if let Some(track) = self.track {
+            if stamp_nanos < track.stamp_nanos {
+                return Err(DetectError::StampWentBackwards {
+                    stamp_nanos,
+                    previous_nanos: track.stamp_nanos,
+                });
+            }
+            let window = self.tracking_window(&track, stamp_nanos);
+            self.search_window(image, &window);
+            search = if self.circles.is_empty() {
+                SearchKind::WindowThenFullFrame
+            } else {
+                SearchKind::Window
+            };
+        }
+        if search != SearchKind::Window {
+            self.search_full_frame(image);
+        }
+        self.track = self.circles.first().map(|best| {
+            let rates = match self.track {
+                Some(prev) if search == SearchKind::Window && stamp_nanos > prev.stamp_nanos => {
+                    let dt = (stamp_nanos - prev.stamp_nanos) as f64;
+                    (
+                        (best.x_px - prev.x_px) / dt,
+                        (best.y_px - prev.y_px) / dt,
+                        (best.radius_px - prev.radius_px) / dt,
+                    )
+                }
+                _ => (0.0, 0.0, 0.0),
+            };
+            Track {
+                x_px: best.x_px,
+                y_px: best.y_px,
+                radius_px: best.radius_px,
+                rates,
+                stamp_nanos,
+            }
+        });
+        Ok(Detection {
+            circles: &self.circles,
+            search,
+        })
+    }
+
+    /// Searches the whole image for radii r⁻..=r⁺ of the configuration, without touching the
+    /// tracked ball. Circles best first.
+    pub fn detect_full_frame(&mut self, image: &GreyImage<'_>) -> Result<&[Circle], DetectError> {
+        self.check_size(image)?;
+        self.search_full_frame(image);
+        Ok(&self.circles)
+    }
+
+    /// Searches only `window` of the image, without touching the tracked ball. Circles best
+    /// first.
+    pub fn detect_in_window(
+        &mut self,
+        image: &GreyImage<'_>,
+        window: &SearchWindow,
+    ) -> Result<&[Circle], DetectError> {
+        self.check_size(image)?;
+        let limit = self.searcher.radius_max();
+        if !(window.x_px.is_finite() && window.y_px.is_finite())
+            || window.side_px == 0
+            || window.radius_min_px == 0
+            || window.radius_min_px > window.radius_max_px
+            || window.radius_max_px > limit
+        {
+            return Err(DetectError::InvalidWindow {
+                x_px: window.x_px,
+                y_px: window.y_px,
+                side_px: window.side_px,
+                radius_min_px: window.radius_min_px,
+                radius_max_px: window.radius_max_px,
+                radius_limit_px: limit,
+            });
+        }
+        self.search_window(image, window);
+        Ok(&self.circles)
+    }
+
+    fn check_size(&self, image: &GreyImage<'_>) -> Result<(), DetectError> {
+        if image.width() > self.max_width || image.height() > self.max_height {
+            return Err(DetectError::ImageTooLarge {
+                width: image.width(),
+                height: image.height(),
+                max_width: self.max_width,
+                max_height: self.max_height,
+            });
+        }
+        Ok(())
+    }
+
+    /// The window predicted for the frame at `stamp_nanos` (IV-C): the tracked centre and
+    /// radius moved on by their rates, a side of `side_per_diameter` diameters (at least
+    /// `min_side_px`, and enough for the largest radius to move `min_centre_slack_px`), and
+    /// radii within `radius_margin_px` of the prediction.
+    fn tracking_window(&self, track: &Track, stamp_nanos: u64) -> SearchWindow {
+        let w = &self.config.window;
+        let dt = (stamp_nanos - track.stamp_nanos) as f64;
+        let (vx, vy, vr) = track.rates;
+        let limit = self.searcher.radius_max();
+        let radius = (track.radius_px + vr * dt).round().clamp(1.0, limit as f64) as usize;
+        let radius_min_px = radius.saturating_sub(w.radius_margin_px).max(1);
+        let radius_max_px = radius.saturating_add(w.radius_margin_px).min(limit);
+        let side = (w.side_per_diameter * 2.0 * track.radius_px).round() as usize;
+        let side_px = side.max(w.min_side_px).max(
+            radius_max_px
+                .saturating_add(w.min_centre_slack_px)
+                .saturating_mul(2)
+                .saturating_add(1),
+        );
+        SearchWindow {
+            x_px: track.x_px + vx * dt,
+            y_px: track.y_px + vy * dt,
+            side_px,
+            radius_min_px,
+            radius_max_px,
+        }
+    }
+
+    fn search_full_frame(&mut self, image: &GreyImage<'_>) {
+        let (r_lo, r_hi) = (self.config.radius_min_px, self.config.radius_max_px);
+        let whole = Region {
+            x0: 0,
+            y0: 0,
+            width: image.width(),
+            height: image.height(),
+        };
+        self.confirmed.clear();
+        let levels = self.config.pyramid_levels;
+        if levels == 0 {
+            self.searcher.search(
+                self.evaluation,
+                image,
+                whole,
+                r_lo,
+                r_hi,
+                self.config.alpha_min,
+            );
+            let n = self.searcher.peaks.len().min(self.confirmed.capacity());
+            self.confirmed.extend_from_slice(&self.searcher.peaks[..n]);
+        } else {
+            self.search_pyramid(image, levels, r_lo, r_hi);
+        }
+        self.finish();
+        self.emit(image);
+    }
+
+    /// IV-C: search every 2^L-th row and column for radii r/2^L, then confirm each coarse
+    /// candidate at full resolution within 2^L pixels and radii of its scaled-up circle.
+    fn search_pyramid(&mut self, image: &GreyImage<'_>, levels: u32, r_lo: usize, r_hi: usize) {
+        let step = 1usize << levels;
+        let (sw, sh) = subsample(image, step, &mut self.small);
+        let small = match GreyImage::new(&self.small[..sw * sh], sw, sh, sw) {
+            Ok(small) => small,
+            // Only an empty image gives no subsampled image; it holds no circle.
+            Err(_) => return,
+        };
+        let whole = Region {
+            x0: 0,
+            y0: 0,
+            width: sw,
+            height: sh,
+        };
+        let (c_lo, c_hi) = ((r_lo / step).max(1), r_hi.div_ceil(step));
+        let c = &self.config;
+        self.searcher.search(
+            self.evaluation,
+            &small,
+            whole,
+            c_lo,
+            c_hi,
+            c.alpha_min_coarse,
+        );
+        self.coarse.clear();
+        suppress_non_maxima(
+            &self.searcher.peaks,
+            c.nms_radius_factor,
+            c.coarse_candidates,
+            &mut self.coarse,
+        );
+        for k in 0..self.coarse.len() {
+            let p = self.coarse[k];
+            let lo = (p.radius * step).saturating_sub(step).max(r_lo);
+            let hi = (p.radius * step + step).min(r_hi);
+            if lo > hi {
+                continue;
+            }
+            // Centres within ±step of the scaled-up centre, with room for radius `hi`.
+            let half = (step + hi) as i64;
+            let region = clip_square((p.x * step) as i64, (p.y * step) as i64, half, image);
+            self.searcher.search(
+                self.evaluation,
+                image,
+                region,
+                lo,
+                hi,
+                self.config.alpha_min,
+            );
+            if let Some(&best) = self.searcher.peaks.first() {
+                self.confirmed.push(best);
+            }
+        }
+        // Confirmations come in coarse order; the full-resolution score decides.
+        self.confirmed.sort_unstable_by(|a, b| {
+            b.score
+                .total_cmp(&a.score)
+                .then(a.y.cmp(&b.y))
+                .then(a.x.cmp(&b.x))
+        });
+    }
+
+    fn search_window(&mut self, image: &GreyImage<'_>, window: &SearchWindow) {
+        self.confirmed.clear();
+        let half = i64::try_from(window.side_px / 2).unwrap_or(i64::MAX);
+        // Saturating float-to-int conversion: far-off windows clip to nothing.
+        let (cx, cy) = (window.x_px.round() as i64, window.y_px.round() as i64);
+        let region = clip_square(cx, cy, half, image);
+        self.searcher.search(
+            self.evaluation,
+            image,
+            region,
+            window.radius_min_px,
+            window.radius_max_px,
+            self.config.alpha_min,
+        );
+        let n = self.searcher.peaks.len().min(self.confirmed.capacity());
+        self.confirmed.extend_from_slice(&self.searcher.peaks[..n]);
+        self.finish();
+        self.emit(image);
+    }
+
+    /// Non-maximum suppression of the confirmed peaks into `kept`, keeping spares for the
+    /// candidates the verification may drop.
+    fn finish(&mut self) {
+        self.kept.clear();
+        let spares = self.kept.capacity();
+        suppress_non_maxima(
+            &self.confirmed,
+            self.config.nms_radius_factor,
+            spares,
+            &mut self.kept,
+        );
+    }
+
+    /// Turns the kept peaks into circles, refined when configured, until `max_candidates`.
+    fn emit(&mut self, image: &GreyImage<'_>) {
+        self.circles.clear();
+        let subpixel = &self.config.subpixel;
+        for p in &self.kept {
+            if self.circles.len() >= self.config.max_candidates {
+                break;
+            }
+            let (x, y, r) = (p.x as f64, p.y as f64, p.radius as f64);
+            let fitted = if subpixel.enabled {
+                self.refiner.refine(image, x, y, r)
+            } else {
+                None
+            };
+            let circle = match fitted {
+                Some(f) => Circle {
+                    x_px: f.circle.x_px,
+                    y_px: f.circle.y_px,
+                    radius_px: f.circle.radius_px,
+                    score: p.score,
+                    fit_residual_px: Some(f.residual_rms_px),
+                },
+                None if subpixel.enabled && subpixel.verify => continue,
+                None => Circle {
+                    x_px: x,
+                    y_px: y,
+                    radius_px: r,
+                    score: p.score,
+                    fit_residual_px: None,
+                },
+            };
+            self.circles.push(circle);
+        }
+    }
+}
+
+/// The square of pixels within `half` of `(x, y)`, clipped to the image (empty when they
+/// do not meet).
+fn clip_square(x: i64, y: i64, half: i64, image: &GreyImage<'_>) -> Region {
+    let clip = |lo: i64, hi: i64, len: usize| {
+        let lo = lo.clamp(0, len as i64) as usize;
+        let hi = hi.clamp(0, len as i64) as usize;
+        (lo, hi.saturating_sub(lo))
+    };
+    let (x0, width) = clip(
+        x.saturating_sub(half),
+        x.saturating_add(half).saturating_add(1),
+        image.width(),
+    );
+    let (y0, height) = clip(
+        y.saturating_sub(half),
+        y.saturating_add(half).saturating_add(1),
+        image.height(),
+    );
+    Region {
+        x0,
+        y0,
+        width,
+        height,
+    }
+}

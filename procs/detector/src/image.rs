@@ -1,0 +1,198 @@
+//! A borrowed view of an 8-bit grey image with an explicit row pitch.
+
+use thiserror::Error;
+
+/// An 8-bit grey image borrowed from its owner: `height` rows of `width` pixels, each row
+/// starting `stride` bytes after the previous one. Pixel `(x, y)` is `pixels[y·stride + x]`;
+/// `(0, 0)` is the centre of the top-left pixel, x to the right, y down.
+#[derive(Debug, Clone, Copy)]
+pub struct GreyImage<'a> {
+    pixels: &'a [u8],
+    width: usize,
+    height: usize,
+    stride: usize,
+}
+
+/// Why a byte slice cannot be viewed as a [`GreyImage`].
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+pub enum ImageError {
+    /// The image has no pixels.
+    #[error("image is empty: {width}×{height} pixels")]
+    Empty {
+        /// Width given, in pixels.
+        width: usize,
+        /// Height given, in pixels.
+        height: usize,
+    },
+    /// The row pitch is shorter than a row.
+    #[error("stride of {stride} bytes is shorter than a row of {width} pixels")]
+    StrideTooSmall {
+        /// Row pitch given, in bytes.
+        stride: usize,
+        /// Width given, in pixels.
+        width: usize,
+    },
+    /// The buffer does not hold the last row.
+    #[error("{width}×{height} image with stride {stride} needs {needed} bytes, buffer has {len}")]
+    BufferTooShort {
+        /// Width given, in pixels.
+        width: usize,
+        /// Height given, in pixels.
+        height: usize,
+        /// Row pitch given, in bytes.
+        stride: usize,
+        /// Bytes needed: `(height − 1)·stride + width`.
+        needed: usize,
+        /// Bytes in the buffer.
+        len: usize,
+    },
+}
+
+impl<'a> GreyImage<'a> {
+    /// Views `pixels` as a `width`×`height` image whose rows start `stride` bytes apart.
+    pub fn new(
+        pixels: &'a [u8],
+        width: usize,
+        height: usize,
+        stride: usize,
+    ) -> Result<Self, ImageError> {
+        if width == 0 || height == 0 {
+            return Err(ImageError::Empty { width, height });
+        }
+        if stride < width {
+            return Err(ImageError::StrideTooSmall { stride, width });
+        }
+        let needed = (height - 1)
+            .checked_mul(stride)
+            .and_then(|n| n.checked_add(width))
+            .unwrap_or(usize::MAX);
+        if pixels.len() < needed {
+            return Err(ImageError::BufferTooShort {
+                width,
+                height,
+                stride,
+                needed,
+                len: pixels.len(),
+            });
+        }
+        Ok(Self {
+            pixels,
+            width,
+            height,
+            stride,
+        })
+    }
+
+    /// Width in pixels.
+    pub fn width(&self) -> usize {
+        self.width
+    }
+
+    /// Height in pixels.
+    pub fn height(&self) -> usize {
+        self.height
+    }
+
+    /// Row pitch in bytes.
+    pub fn stride(&self) -> usize {
+        self.stride
+    }
+
+    /// Row `y` (its `width` pixels). `y` must be below the height.
+    pub(crate) fn row(&self, y: usize) -> &'a [u8] {
+        &self.pixels[y * self.stride..y * self.stride + self.width]
+    }
+
+    /// Intensity at `(x, y)` interpolated bilinearly, or `None` when the four neighbours are
+    /// not all inside the image.
+    pub(crate) fn bilinear(&self, x: f32, y: f32) -> Option<f32> {
+        if x.is_nan() || y.is_nan() || x < 0.0 || y < 0.0 {
+            return None;
+        }
+        let (x0, y0) = (x as usize, y as usize);
+        if x0 + 1 >= self.width || y0 + 1 >= self.height {
+            return None;
+        }
+        Some(self.bilinear_inside(x, y))
+    }
+
+    /// As [`Self::bilinear`] for a point known to have its four neighbours inside the image
+    /// (out-of-range points are clamped to the border, never read outside the buffer).
+    pub(crate) fn bilinear_inside(&self, x: f32, y: f32) -> f32 {
+        let x0 = (x.max(0.0) as usize).min(self.width.saturating_sub(2));
+        let y0 = (y.max(0.0) as usize).min(self.height.saturating_sub(2));
+        let (fx, fy) = (x - x0 as f32, y - y0 as f32);
+        let i = y0 * self.stride + x0;
+        let p = self.pixels;
+        let top = f32::from(p[i]) + fx * (f32::from(p[i + 1]) - f32::from(p[i]));
+        let j = i + self.stride;
+        let bottom = f32::from(p[j]) + fx * (f32::from(p[j + 1]) - f32::from(p[j]));
+        top + fy * (bottom - top)
+    }
+}
+
+/// Writes into `out` the image made of every `step`-th row and column of `image`, starting
+/// with the first (the rows and columns "of odd place" of section IV-C, counted from one;
+/// applied L times with step 2 it equals one pass with step 2^L). Returns its width and
+/// height; pixel `(i, j)` of the result is pixel `(step·i, step·j)` of `image`.
+pub(crate) fn subsample(image: &GreyImage<'_>, step: usize, out: &mut [u8]) -> (usize, usize) {
+    let width = image.width().div_ceil(step);
+    let height = image.height().div_ceil(step);
+    for (j, out_row) in out.chunks_exact_mut(width).take(height).enumerate() {
+        let row = image.row(j * step);
+        for (o, &p) in out_row.iter_mut().zip(row.iter().step_by(step)) {
+            *o = p;
+        }
+    }
+    (width, height)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn buffer_shorter_than_last_row_is_refused() {
+        let pixels = [0u8; 10];
+        let sut = GreyImage::new(&pixels, 4, 3, 4);
+        assert_eq!(
+            sut.unwrap_err(),
+            ImageError::BufferTooShort {
+                width: 4,
+                height: 3,
+                stride: 4,
+                needed: 12,
+                len: 10
+            }
+        );
+        assert!(GreyImage::new(&pixels, 4, 3, 3).is_err());
+        assert!(GreyImage::new(&pixels, 0, 3, 3).is_err());
+        // The last row needs only `width` bytes, not a whole stride.
+        assert!(GreyImage::new(&pixels, 2, 3, 4).is_ok());
+    }
+
+    #[test]
+    fn bilinear_reproduces_a_linear_ramp_exactly() {
+        // I(x, y) = 3x + 5y is reproduced exactly by bilinear interpolation.
+        let (w, h) = (6, 5);
+        let pixels: Vec<u8> = (0..w * h)
+            .map(|i| (3 * (i % w) + 5 * (i / w)) as u8)
+            .collect();
+        let sut = GreyImage::new(&pixels, w, h, w).unwrap();
+        let v = sut.bilinear(2.25, 1.5).unwrap();
+        assert!((v - (3.0 * 2.25 + 5.0 * 1.5)).abs() < 1e-5);
+        assert!(sut.bilinear(5.0, 1.0).is_none());
+        assert!(sut.bilinear(-0.1, 1.0).is_none());
+    }
+
+    #[test]
+    fn subsample_keeps_even_indices() {
+        let (w, h) = (5, 3);
+        let pixels: Vec<u8> = (0..(w * h) as u8).collect();
+        let image = GreyImage::new(&pixels, w, h, w).unwrap();
+        let mut out = [0u8; 6];
+        let (sw, sh) = subsample(&image, 2, &mut out);
+        assert_eq!((sw, sh), (3, 2));
+        assert_eq!(out, [0, 2, 4, 10, 12, 14]);
+    }
+}

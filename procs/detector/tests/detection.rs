@@ -1,0 +1,139 @@
+//! Full-frame detection on rendered frames with known truth: detection rate, no detection
+//! without a ball, several balls, and the pyramid against the full search.
+
+mod common;
+
+use common::{Background, Ball, random_conditions, render};
+use detector::{Detector, DetectorConfig, GreyImage, SearchKind};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+const W: usize = 256;
+const H: usize = 192;
+
+#[test]
+fn full_frame_detection_finds_the_ball_in_at_least_99_5_percent_of_frames() {
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let mut sut = Detector::new(DetectorConfig::default(), W, H).unwrap();
+    let frames = 200;
+    let mut found = 0;
+    let mut worst = (0.0f64, 0.0f64);
+    for _ in 0..frames {
+        let background = Background::random(&mut rng, W, H);
+        let r = rng.random_range(10.0..14.0);
+        let x = rng.random_range(r + 2.0..W as f64 - r - 3.0);
+        let y = rng.random_range(r + 2.0..H as f64 - r - 3.0);
+        let ball = Ball::random(&mut rng, x, y, r, 3.0);
+        let conditions = random_conditions(&mut rng);
+        let pixels = render(&mut rng, W, H, &background, &[ball], &conditions);
+        let image = GreyImage::new(&pixels, W, H, W).unwrap();
+        sut.reset_track();
+        let detection = sut.detect(&image, 0).unwrap();
+        assert_eq!(detection.search, SearchKind::FullFrame);
+        if let Some(best) = detection.circles.first() {
+            let centre_err = (best.x_px - x).hypot(best.y_px - y);
+            let radius_err = (best.radius_px - r).abs();
+            if centre_err < 1.5 && radius_err < 1.5 {
+                found += 1;
+                worst = (worst.0.max(centre_err), worst.1.max(radius_err));
+            } else {
+                eprintln!("wrong circle {best:?} for ball {ball:?}");
+            }
+        } else {
+            eprintln!("missed {ball:?}");
+        }
+    }
+    eprintln!(
+        "found {found}/{frames}, worst centre {:.3} px, radius {:.3} px",
+        worst.0, worst.1
+    );
+    assert!(
+        found as f64 >= 0.995 * frames as f64,
+        "found {found} of {frames}"
+    );
+}
+
+#[test]
+fn no_detection_on_ball_free_cluttered_frames() {
+    let mut rng = ChaCha8Rng::seed_from_u64(12);
+    let mut sut = Detector::new(DetectorConfig::default(), W, H).unwrap();
+    let frames = 200;
+    let mut false_positives = 0;
+    for _ in 0..frames {
+        let background = Background::random(&mut rng, W, H);
+        let conditions = random_conditions(&mut rng);
+        let pixels = render(&mut rng, W, H, &background, &[], &conditions);
+        let image = GreyImage::new(&pixels, W, H, W).unwrap();
+        let circles = sut.detect_full_frame(&image).unwrap();
+        if let Some(c) = circles.first() {
+            eprintln!("false positive {c:?}");
+            false_positives += 1;
+        }
+    }
+    // ≥ 99.9% of ball-free frames without detection: none of these 200.
+    assert_eq!(false_positives, 0);
+}
+
+#[test]
+fn row_pitch_is_honoured_and_bad_inputs_are_refused() {
+    let mut rng = ChaCha8Rng::seed_from_u64(13);
+    let background = Background::random(&mut rng, W, H);
+    let ball = Ball::random(&mut rng, 101.3, 77.8, 12.2, 1.0);
+    let conditions = random_conditions(&mut rng);
+    let pixels = render(&mut rng, W, H, &background, &[ball], &conditions);
+    // The same frame with 13 bytes of padding after each row, filled with white.
+    let stride = W + 13;
+    let mut padded = vec![255u8; stride * H];
+    for y in 0..H {
+        padded[y * stride..y * stride + W].copy_from_slice(&pixels[y * W..(y + 1) * W]);
+    }
+    let mut sut = Detector::new(DetectorConfig::default(), W, H).unwrap();
+    let tight = sut
+        .detect_full_frame(&GreyImage::new(&pixels, W, H, W).unwrap())
+        .unwrap()
+        .to_vec();
+    let loose = sut
+        .detect_full_frame(&GreyImage::new(&padded, W, H, stride).unwrap())
+        .unwrap()
+        .to_vec();
+    assert!(!tight.is_empty());
+    assert_eq!(tight, loose);
+
+    let big = vec![0u8; (W + 1) * H];
+    let too_large = GreyImage::new(&big, W + 1, H, W + 1).unwrap();
+    assert!(matches!(
+        sut.detect(&too_large, 0),
+        Err(detector::DetectError::ImageTooLarge { .. })
+    ));
+    let image = GreyImage::new(&pixels, W, H, W).unwrap();
+    let window = detector::SearchWindow {
+        x_px: f64::NAN,
+        y_px: 10.0,
+        side_px: 38,
+        radius_min_px: 10,
+        radius_max_px: 14,
+    };
+    assert!(matches!(
+        sut.detect_in_window(&image, &window),
+        Err(detector::DetectError::InvalidWindow { .. })
+    ));
+    // A window far outside the image finds nothing, without error.
+    let outside = detector::SearchWindow {
+        x_px: -500.0,
+        y_px: 3000.0,
+        ..window
+    };
+    assert!(sut.detect_in_window(&image, &outside).unwrap().is_empty());
+    // A window larger than any image is the whole image.
+    let huge = detector::SearchWindow {
+        x_px: 100.0,
+        y_px: 80.0,
+        side_px: usize::MAX,
+        ..window
+    };
+    let whole = sut.detect_in_window(&image, &huge).unwrap();
+    assert!((whole[0].x_px - ball.x_px).hypot(whole[0].y_px - ball.y_px) < 0.3);
+    // Images smaller than the smallest circle hold none.
+    let tiny = GreyImage::new(&pixels, 15, 15, W).unwrap();
+    assert!(sut.detect_full_frame(&tiny).unwrap().is_empty());
+}

@@ -1,0 +1,181 @@
+//! Tracking over a sequence: the window follows a moving, approaching ball, loses it when it
+//! leaves, and the full-frame search finds it again.
+
+mod common;
+
+use common::{Background, Ball, Conditions, render};
+use detector::{Detector, DetectorConfig, Evaluation, GreyImage, SearchKind};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+const W: usize = 256;
+const H: usize = 192;
+/// 140 frames per second, as the paper's camera (VIII-A).
+const FRAME_NANOS: u64 = 1_000_000_000 / 140;
+
+fn ball_at(k: usize) -> Ball {
+    // 3 px per frame to the right and 1 down, growing 0.25 px per frame from 11 px.
+    Ball {
+        x_px: 40.3 + 3.0 * k as f64,
+        y_px: 60.7 + 1.0 * k as f64,
+        radius_px: 11.0 + 0.25 * k as f64,
+        blur_px: (1.5, 0.5),
+        light: (0.3, -0.2, 1.0),
+        diffuse: 55.0,
+        ambient: 170.0,
+    }
+}
+
+#[test]
+fn window_follows_a_moving_growing_ball_and_full_frame_recovers_it() {
+    let mut rng = ChaCha8Rng::seed_from_u64(31);
+    let background = Background::random(&mut rng, W, H);
+    let conditions = Conditions {
+        noise_sigma: 2.0,
+        gain: 1.0,
+    };
+    let mut sut = Detector::new(DetectorConfig::default(), W, H).unwrap();
+    let frames = 30;
+    for k in 0..frames {
+        let ball = ball_at(k);
+        let pixels = render(&mut rng, W, H, &background, &[ball], &conditions);
+        let image = GreyImage::new(&pixels, W, H, W).unwrap();
+        let detection = sut.detect(&image, k as u64 * FRAME_NANOS).unwrap();
+        let expected = if k == 0 {
+            SearchKind::FullFrame
+        } else {
+            SearchKind::Window
+        };
+        assert_eq!(detection.search, expected, "frame {k}");
+        let best = detection.circles[0];
+        let centre_err = (best.x_px - ball.x_px).hypot(best.y_px - ball.y_px);
+        assert!(
+            centre_err < 0.3,
+            "frame {k}: centre off by {centre_err:.3} px"
+        );
+        assert!((best.radius_px - ball.radius_px).abs() < 0.3, "frame {k}");
+    }
+    // The ball leaves: the window loses it, the full frame finds nothing.
+    let empty = render(&mut rng, W, H, &background, &[], &conditions);
+    let image = GreyImage::new(&empty, W, H, W).unwrap();
+    let detection = sut.detect(&image, frames as u64 * FRAME_NANOS).unwrap();
+    assert_eq!(detection.search, SearchKind::WindowThenFullFrame);
+    assert!(detection.circles.is_empty());
+    // It comes back elsewhere: a full-frame search (nothing is tracked) finds it.
+    let ball = Ball {
+        x_px: 180.4,
+        y_px: 120.6,
+        radius_px: 12.3,
+        ..ball_at(0)
+    };
+    let pixels = render(&mut rng, W, H, &background, &[ball], &conditions);
+    let image = GreyImage::new(&pixels, W, H, W).unwrap();
+    let detection = sut
+        .detect(&image, (frames as u64 + 1) * FRAME_NANOS)
+        .unwrap();
+    assert_eq!(detection.search, SearchKind::FullFrame);
+    let best = detection.circles[0];
+    assert!((best.x_px - ball.x_px).hypot(best.y_px - ball.y_px) < 0.3);
+    // Time must not run backwards.
+    assert!(sut.detect(&image, 0).is_err());
+}
+
+#[test]
+fn two_balls_give_two_candidates_best_first() {
+    let mut rng = ChaCha8Rng::seed_from_u64(32);
+    let background = Background::random(&mut rng, W, H);
+    let conditions = Conditions {
+        noise_sigma: 2.0,
+        gain: 1.0,
+    };
+    let sharp = Ball {
+        x_px: 70.2,
+        y_px: 90.9,
+        radius_px: 12.4,
+        blur_px: (0.0, 0.0),
+        ..ball_at(0)
+    };
+    let other = Ball {
+        x_px: 185.6,
+        y_px: 70.1,
+        radius_px: 11.2,
+        blur_px: (4.0, 0.0),
+        ..ball_at(0)
+    };
+    let pixels = render(&mut rng, W, H, &background, &[sharp, other], &conditions);
+    let image = GreyImage::new(&pixels, W, H, W).unwrap();
+    let mut sut = Detector::new(DetectorConfig::default(), W, H).unwrap();
+    let circles = sut.detect_full_frame(&image).unwrap();
+    assert_eq!(circles.len(), 2, "{circles:?}");
+    assert!(circles[0].score >= circles[1].score, "best first");
+    for ball in [sharp, other] {
+        let hit = circles.iter().any(|c| {
+            (c.x_px - ball.x_px).hypot(c.y_px - ball.y_px) < 0.4
+                && (c.radius_px - ball.radius_px).abs() < 0.4
+        });
+        assert!(hit, "{ball:?} not among {circles:?}");
+    }
+}
+
+#[test]
+fn all_evaluation_paths_give_identical_circles_and_pyramid_agrees_with_full_search() {
+    let mut rng = ChaCha8Rng::seed_from_u64(33);
+    let mut portable = Detector::new(
+        DetectorConfig {
+            evaluation: Some(Evaluation::Portable),
+            ..DetectorConfig::default()
+        },
+        W,
+        H,
+    )
+    .unwrap();
+    let mut fastest = Detector::new(DetectorConfig::default(), W, H).unwrap();
+    let mut no_pyramid = Detector::new(
+        DetectorConfig {
+            pyramid_levels: 0,
+            ..DetectorConfig::default()
+        },
+        W,
+        H,
+    )
+    .unwrap();
+    for k in 0..6 {
+        let background = Background::random(&mut rng, W, H);
+        let ball = Ball {
+            x_px: 60.0 + 25.0 * k as f64 + 0.37,
+            y_px: 50.0 + 15.0 * k as f64 + 0.81,
+            radius_px: 10.0 + 0.7 * k as f64,
+            ..ball_at(0)
+        };
+        let conditions = Conditions {
+            noise_sigma: 3.0,
+            gain: 0.8,
+        };
+        let pixels = render(&mut rng, W, H, &background, &[ball], &conditions);
+        let image = GreyImage::new(&pixels, W, H, W).unwrap();
+        let a = portable.detect_full_frame(&image).unwrap().to_vec();
+        // AVX2 gives bit-identical circles; fused AVX2 the same circles, with scores equal
+        // to rounding (its differences lie far below the gaps between neighbouring peaks).
+        if fastest.set_evaluation(Evaluation::Avx2).is_ok() {
+            assert_eq!(a, fastest.detect_full_frame(&image).unwrap(), "frame {k}");
+        }
+        if fastest.set_evaluation(Evaluation::Avx2Fma).is_ok() {
+            let b = fastest.detect_full_frame(&image).unwrap();
+            assert_eq!(a.len(), b.len());
+            for (p, f) in a.iter().zip(b) {
+                assert_eq!(
+                    (p.x_px, p.y_px, p.radius_px, p.fit_residual_px),
+                    (f.x_px, f.y_px, f.radius_px, f.fit_residual_px),
+                    "frame {k}"
+                );
+                assert!((p.score - f.score).abs() < 1e-5);
+            }
+        }
+        let c = no_pyramid.detect_full_frame(&image).unwrap();
+        assert!(!a.is_empty() && !c.is_empty());
+        // Both searches find the ball; the full search may settle on a neighbouring
+        // integer circle, which the refinement brings to the same edge.
+        assert!((a[0].x_px - c[0].x_px).hypot(a[0].y_px - c[0].y_px) < 0.1);
+        assert!((a[0].radius_px - c[0].radius_px).abs() < 0.1);
+    }
+}
