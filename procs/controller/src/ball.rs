@@ -1,0 +1,144 @@
+//! The ball's predicted position and velocity at the control time (VII-A): the ballistic model
+//! of eq. 12–13 (`shared_types::flight`) integrated from the current estimate `(p₀, v₀)`, or from
+//! the prior before the first estimate.
+//!
+//! Integrating `[0, t]` anew every 2 ms would cost up to a few hundred RK4 steps per cycle; the
+//! predictor keeps the state of the last cycle and integrates only the new interval, restarting
+//! from `t₀` when the estimate changes. No allocation.
+//!
+//! A rolling ball (paper V-D) is predicted on the floor at constant velocity, `p₀ + v₀·t` with
+//! the vertical parts dropped: the flight model would make it fall and bounce.
+
+use nalgebra::{Point3, Vector3};
+use shared_types::flight::{BallState, BallisticModel};
+
+/// Where the ball's motion starts and how it is modelled.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BallOrigin {
+    /// `t₀` (s, controller time).
+    pub t0_secs: f64,
+    /// `p₀` (m, world).
+    pub p0: Vector3<f64>,
+    /// `v₀` (m/s, world).
+    pub v0: Vector3<f64>,
+    /// Rolling on the floor (constant velocity) rather than flying.
+    pub rolling: bool,
+}
+
+/// The predicted ball at one time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PredictedBall {
+    /// Position (m, world).
+    pub position: Vector3<f64>,
+    /// Velocity (m/s, world).
+    pub velocity: Vector3<f64>,
+}
+
+/// Incremental integrator of the ballistic model.
+#[derive(Debug, Clone)]
+pub struct BallPredictor {
+    model: BallisticModel,
+    origin: Option<BallOrigin>,
+    state: Option<BallState>,
+}
+
+impl BallPredictor {
+    /// A predictor for the ballistic `model`, with no ball yet.
+    pub fn new(model: BallisticModel) -> Self {
+        Self {
+            model,
+            origin: None,
+            state: None,
+        }
+    }
+
+    /// Starts predicting from `origin` (a new estimate or the prior). Nothing changes if it is
+    /// the origin already in use.
+    pub fn set_origin(&mut self, origin: BallOrigin) {
+        if self.origin != Some(origin) {
+            self.origin = Some(origin);
+            self.state = None;
+        }
+    }
+
+    /// The origin in use.
+    pub fn origin(&self) -> Option<&BallOrigin> {
+        self.origin.as_ref()
+    }
+
+    /// The ball at `t_secs` (controller time), `None` without an origin or if the model cannot
+    /// integrate (a non-finite origin). A time before `t₀` gives the state at `t₀`.
+    pub fn predict(&mut self, t_secs: f64) -> Option<PredictedBall> {
+        let origin = self.origin?;
+        let since_t0 = (t_secs - origin.t0_secs).max(0.0);
+        if origin.rolling {
+            let velocity = Vector3::new(origin.v0.x, origin.v0.y, 0.0);
+            return Some(PredictedBall {
+                position: origin.p0 + velocity * since_t0,
+                velocity,
+            });
+        }
+        let mut state = match self.state {
+            Some(state) if state.time_secs <= since_t0 => state,
+            _ => BallState::launch(Point3::from(origin.p0), origin.v0),
+        };
+        self.model.advance(&mut state, since_t0).ok()?;
+        self.state = Some(state);
+        Some(PredictedBall {
+            position: state.position.coords,
+            velocity: state.velocity,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+    use shared_types::flight::{FlightConfig, drag_free_position, drag_free_velocity};
+
+    #[test]
+    fn incremental_prediction_matches_the_drag_free_parabola() {
+        let config = FlightConfig {
+            drag_coefficient: 0.0,
+            ..FlightConfig::default()
+        };
+        let model = BallisticModel::new(&config).unwrap();
+        let mut sut = BallPredictor::new(model);
+        let origin = BallOrigin {
+            t0_secs: 10.0,
+            p0: Vector3::new(6.0, 0.2, 1.7),
+            v0: Vector3::new(-6.0, 0.1, 3.0),
+            rolling: false,
+        };
+        sut.set_origin(origin);
+        let p0 = Point3::from(origin.p0);
+        for step in 0..200 {
+            let t = 10.0 + 0.002 * f64::from(step);
+            let predicted = sut.predict(t).unwrap();
+            let expected = drag_free_position(&p0, &origin.v0, &model.gravity(), t - 10.0);
+            assert_relative_eq!(predicted.position, expected.coords, epsilon = 1e-9);
+            let velocity = drag_free_velocity(&origin.v0, &model.gravity(), t - 10.0);
+            assert_relative_eq!(predicted.velocity, velocity, epsilon = 1e-9);
+        }
+        // Going back in time restarts from t₀ and stays right.
+        let back = sut.predict(10.1).unwrap();
+        let expected = drag_free_position(&p0, &origin.v0, &model.gravity(), 0.1);
+        assert_relative_eq!(back.position, expected.coords, epsilon = 1e-9);
+    }
+
+    #[test]
+    fn rolling_ball_moves_on_the_floor_at_constant_velocity() {
+        let model = BallisticModel::new(&FlightConfig::default()).unwrap();
+        let mut sut = BallPredictor::new(model);
+        sut.set_origin(BallOrigin {
+            t0_secs: 0.0,
+            p0: Vector3::new(5.0, 0.3, 0.0425),
+            v0: Vector3::new(-3.0, 0.2, 0.1),
+            rolling: true,
+        });
+        let predicted = sut.predict(1.0).unwrap();
+        assert_relative_eq!(predicted.position, Vector3::new(2.0, 0.5, 0.0425));
+        assert_relative_eq!(predicted.velocity, Vector3::new(-3.0, 0.2, 0.0));
+    }
+}

@@ -1,0 +1,310 @@
+//! The controller's configuration: one typed struct, unknown keys refused, every default the
+//! paper's (section VIII-A) or, where the paper gives none, a documented choice.
+
+use serde::Deserialize;
+use shared_types::flight::FlightConfig;
+
+/// Everything the control law needs besides the robot model and the camera.
+///
+/// An empty TOML text is a valid configuration; a field left out keeps its default.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControllerConfig {
+    /// Control cycle Δt (s): the C4G's 2 ms.
+    pub cycle_secs: f64,
+    /// `K_p` of eq. 20, its diagonal (1/s). Paper: `500·I₃`.
+    pub translation_gain_per_s: [f64; 3],
+    /// Bound on the norm of the feedback term `K_p·e_p` of eq. 20 (m/s).
+    pub max_position_correction_mps: f64,
+    /// `k_o` of eq. 23 (1/s). Paper: 200.
+    pub rotation_gain_per_s: f64,
+    /// `e_b1` of eq. 22 (px). Paper: 10.
+    pub dead_zone_px: f64,
+    /// `e_b2` of eq. 23 (px). Paper: 100.
+    pub gain_growth_threshold_px: f64,
+    /// `β_o` of eq. 23. Not given in the paper; 0.4 (see the `servo` module).
+    pub gain_growth_rate: f64,
+    /// Cap on `K_so` (1/s): 450, so that `K·Δt < 1` at 2 ms.
+    pub max_rotation_gain_per_s: f64,
+    /// Largest camera angular velocity the servo asks for (rad/s): `k_o = 200/s` would ask for
+    /// tens of rad/s on a large image error, which no wrist reaches within a few cycles.
+    pub max_angular_velocity_rad_per_s: f64,
+    /// Gain turning the optical axis onto the catch direction (V-E) or the horizontal (V-D), 1/s.
+    pub alignment_gain_per_s: f64,
+    /// `K_r` of eq. 24, applied to the gradient of the joint-limit distance.
+    pub null_space_gain: f64,
+    /// Damping λ of the pseudo-inverse of eq. 24.
+    pub pseudo_inverse_damping: f64,
+    /// Weight of track motion in the pseudo-inverse (above 1: the slow track moves less).
+    pub track_weight: f64,
+    /// `a_max` of V-E (m/s²): norm of the camera acceleration the replanner may ask for.
+    pub max_cartesian_acceleration_mps2: f64,
+    /// `v_max` of V-E (m/s): norm of the camera velocity the replanner may ask for.
+    pub max_cartesian_velocity_mps: f64,
+    /// Length of the initial baseline (V-A), m. Paper: 0.5.
+    pub baseline_length_m: f64,
+    /// Duration of the initial baseline (V-A), s. Paper: 0.5.
+    pub baseline_duration_secs: f64,
+    /// Preferred baseline direction (world); made orthogonal to the throw. Default +y, along the
+    /// track, across a throw along −x.
+    pub baseline_preferred_direction: [f64; 3],
+    /// Prior `p₀` of the ball at its first detection (m, world), VII-A's "statistical
+    /// calibration" before the first estimate: a throw from 6.5 m in front of the robot, 1.6 m up.
+    pub prior_ball_position_m: [f64; 3],
+    /// Prior `v₀` of the ball at its first detection (m/s, world).
+    pub prior_ball_velocity_mps: [f64; 3],
+    /// A detection older than this is not used for the image error (s); the prediction is.
+    pub detection_fresh_secs: f64,
+    /// The ball counts as lost when not detected for this long before the final estimate (s).
+    pub ball_lost_secs: f64,
+    /// Estimates count as stopped when none arrived for this long before the final one (s),
+    /// once the first has arrived.
+    pub estimate_timeout_secs: f64,
+    /// Longest wait for the first estimate after the first detection (s).
+    pub first_estimate_timeout_secs: f64,
+    /// No replanning closer than this to the catch time (s): the path in use is kept.
+    pub min_replan_horizon_secs: f64,
+    /// Time the gripper takes to close (s): it is commanded that long before the catch.
+    pub gripper_closing_secs: f64,
+    /// Distance from the camera's origin to the grasp centre between the fingers, along the
+    /// optical axis (m): the camera aims to be this far behind the catch point.
+    pub grasp_offset_m: f64,
+    /// Longest follow-through after the catch (s).
+    pub follow_through_secs: f64,
+    /// Longest follow-through distance after the catch (m).
+    pub follow_through_max_distance_m: f64,
+    /// Height of the floor (m).
+    pub floor_height_m: f64,
+    /// Height of the camera's origin above the floor when waiting for a rolling ball (m): the
+    /// safety height of V-D, with the open fingers reaching down to the floor line.
+    pub rolling_camera_height_m: f64,
+    /// The ballistic model used to predict the ball (eq. 12–13).
+    pub flight: FlightConfig,
+}
+
+impl Default for ControllerConfig {
+    fn default() -> Self {
+        Self {
+            cycle_secs: 0.002,
+            translation_gain_per_s: [500.0; 3],
+            max_position_correction_mps: 1.0,
+            rotation_gain_per_s: 200.0,
+            dead_zone_px: 10.0,
+            gain_growth_threshold_px: 100.0,
+            gain_growth_rate: 0.4,
+            max_rotation_gain_per_s: 450.0,
+            max_angular_velocity_rad_per_s: 4.0,
+            alignment_gain_per_s: 20.0,
+            null_space_gain: 50.0,
+            pseudo_inverse_damping: 1e-3,
+            track_weight: 4.0,
+            max_cartesian_acceleration_mps2: 25.0,
+            max_cartesian_velocity_mps: 1.5,
+            baseline_length_m: 0.5,
+            baseline_duration_secs: 0.5,
+            baseline_preferred_direction: [0.0, 1.0, 0.0],
+            prior_ball_position_m: [6.5, 0.0, 1.6],
+            prior_ball_velocity_mps: [-6.5, 0.0, 2.5],
+            detection_fresh_secs: 0.02,
+            ball_lost_secs: 0.1,
+            estimate_timeout_secs: 0.1,
+            first_estimate_timeout_secs: 1.0,
+            min_replan_horizon_secs: 0.03,
+            gripper_closing_secs: 0.05,
+            grasp_offset_m: 0.12,
+            follow_through_secs: 0.3,
+            follow_through_max_distance_m: 0.3,
+            floor_height_m: 0.0,
+            rolling_camera_height_m: 0.12,
+            flight: FlightConfig::default(),
+        }
+    }
+}
+
+/// Why a configuration was refused.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ControllerConfigError {
+    /// The text is not TOML, has an unknown key or a value of the wrong type.
+    #[error("controller config: {0}")]
+    Parse(String),
+    /// A value is NaN or infinite.
+    #[error("controller config: `{field}` is {value}, expected a finite number")]
+    NotFinite {
+        /// The key.
+        field: &'static str,
+        /// Its value.
+        value: f64,
+    },
+    /// A value that must be positive is not.
+    #[error("controller config: `{field}` is {value}, expected a positive number")]
+    NotPositive {
+        /// The key.
+        field: &'static str,
+        /// Its value.
+        value: f64,
+    },
+    /// `e_b2` must exceed `e_b1` (eq. 23).
+    #[error("controller config: gain_growth_threshold_px {e_b2} must exceed dead_zone_px {e_b1}")]
+    ThresholdsOutOfOrder {
+        /// `e_b1` (px).
+        e_b1: f64,
+        /// `e_b2` (px).
+        e_b2: f64,
+    },
+    /// The flight model is unusable.
+    #[error("controller config: flight: {0}")]
+    Flight(#[from] shared_types::flight::FlightConfigError),
+}
+
+impl ControllerConfig {
+    /// Parses and checks a configuration from TOML text.
+    pub fn from_toml_str(text: &str) -> Result<Self, ControllerConfigError> {
+        let config: Self =
+            toml::from_str(text).map_err(|e| ControllerConfigError::Parse(e.to_string()))?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// Checks every value.
+    pub fn validate(&self) -> Result<(), ControllerConfigError> {
+        let positive = [
+            ("cycle_secs", self.cycle_secs),
+            ("translation_gain_per_s[0]", self.translation_gain_per_s[0]),
+            ("translation_gain_per_s[1]", self.translation_gain_per_s[1]),
+            ("translation_gain_per_s[2]", self.translation_gain_per_s[2]),
+            (
+                "max_position_correction_mps",
+                self.max_position_correction_mps,
+            ),
+            ("rotation_gain_per_s", self.rotation_gain_per_s),
+            ("dead_zone_px", self.dead_zone_px),
+            ("gain_growth_threshold_px", self.gain_growth_threshold_px),
+            ("gain_growth_rate", self.gain_growth_rate),
+            ("max_rotation_gain_per_s", self.max_rotation_gain_per_s),
+            ("alignment_gain_per_s", self.alignment_gain_per_s),
+            (
+                "max_angular_velocity_rad_per_s",
+                self.max_angular_velocity_rad_per_s,
+            ),
+            ("pseudo_inverse_damping", self.pseudo_inverse_damping),
+            ("track_weight", self.track_weight),
+            (
+                "max_cartesian_acceleration_mps2",
+                self.max_cartesian_acceleration_mps2,
+            ),
+            (
+                "max_cartesian_velocity_mps",
+                self.max_cartesian_velocity_mps,
+            ),
+            ("baseline_duration_secs", self.baseline_duration_secs),
+            ("detection_fresh_secs", self.detection_fresh_secs),
+            ("ball_lost_secs", self.ball_lost_secs),
+            ("estimate_timeout_secs", self.estimate_timeout_secs),
+            (
+                "first_estimate_timeout_secs",
+                self.first_estimate_timeout_secs,
+            ),
+            ("min_replan_horizon_secs", self.min_replan_horizon_secs),
+            ("follow_through_secs", self.follow_through_secs),
+            (
+                "follow_through_max_distance_m",
+                self.follow_through_max_distance_m,
+            ),
+        ];
+        let non_negative = [
+            ("null_space_gain", self.null_space_gain),
+            ("baseline_length_m", self.baseline_length_m),
+            ("gripper_closing_secs", self.gripper_closing_secs),
+            ("grasp_offset_m", self.grasp_offset_m),
+            ("rolling_camera_height_m", self.rolling_camera_height_m),
+        ];
+        let finite = [
+            (
+                "baseline_preferred_direction",
+                self.baseline_preferred_direction,
+            ),
+            ("prior_ball_position_m", self.prior_ball_position_m),
+            ("prior_ball_velocity_mps", self.prior_ball_velocity_mps),
+        ];
+        for (field, value) in positive.iter().chain(&non_negative) {
+            if !value.is_finite() {
+                return Err(ControllerConfigError::NotFinite {
+                    field,
+                    value: *value,
+                });
+            }
+        }
+        for (field, value) in positive {
+            if value <= 0.0 {
+                return Err(ControllerConfigError::NotPositive { field, value });
+            }
+        }
+        for (field, value) in non_negative {
+            if value < 0.0 {
+                return Err(ControllerConfigError::NotPositive { field, value });
+            }
+        }
+        for (field, values) in finite {
+            if let Some(value) = values.iter().find(|v| !v.is_finite()) {
+                return Err(ControllerConfigError::NotFinite {
+                    field,
+                    value: *value,
+                });
+            }
+        }
+        if !self.floor_height_m.is_finite() {
+            return Err(ControllerConfigError::NotFinite {
+                field: "floor_height_m",
+                value: self.floor_height_m,
+            });
+        }
+        if self.gain_growth_threshold_px <= self.dead_zone_px {
+            return Err(ControllerConfigError::ThresholdsOutOfOrder {
+                e_b1: self.dead_zone_px,
+                e_b2: self.gain_growth_threshold_px,
+            });
+        }
+        shared_types::flight::BallisticModel::new(&self.flight)?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn empty_text_gives_the_paper_defaults() {
+        let sut = ControllerConfig::from_toml_str("").unwrap();
+        assert_eq!(sut, ControllerConfig::default());
+        assert_eq!(sut.translation_gain_per_s, [500.0; 3]);
+        assert_eq!(
+            (
+                sut.rotation_gain_per_s,
+                sut.dead_zone_px,
+                sut.gain_growth_threshold_px
+            ),
+            (200.0, 10.0, 100.0)
+        );
+        assert_eq!(
+            (sut.baseline_length_m, sut.baseline_duration_secs),
+            (0.5, 0.5)
+        );
+    }
+
+    #[test]
+    fn unknown_keys_and_bad_values_are_refused_with_their_name() {
+        let unknown = ControllerConfig::from_toml_str("kp = 3.0").unwrap_err();
+        assert!(unknown.to_string().contains("kp"), "{unknown}");
+        let negative = ControllerConfig::from_toml_str("cycle_secs = -0.002").unwrap_err();
+        assert!(negative.to_string().contains("cycle_secs"), "{negative}");
+        let order = ControllerConfig::from_toml_str("dead_zone_px = 150.0").unwrap_err();
+        assert!(matches!(
+            order,
+            ControllerConfigError::ThresholdsOutOfOrder { .. }
+        ));
+        let partial = ControllerConfig::from_toml_str("rotation_gain_per_s = 150.0").unwrap();
+        assert_eq!(partial.rotation_gain_per_s, 150.0);
+        assert_eq!(partial.dead_zone_px, 10.0);
+    }
+}

@@ -1,0 +1,592 @@
+//! The controller of one throw: phases, replanning on each estimate, the visual servo, the catch
+//! and the safe stops, tied together in [`Controller::step`].
+//!
+//! Phases: [`Phase::Idle`] (holding) → first detection → [`Phase::Baseline`] (V-A) → first
+//! estimate with a catch point → [`Phase::Tracking`] (replanned on every estimate, VI) → final
+//! estimate → [`Phase::Catching`] (optical axis onto the ball's path, gripper closed early by its
+//! closing time) → catch time → [`Phase::FollowThrough`] → [`Phase::Done`]. From Baseline or
+//! Tracking, a lost ball or stopped estimates lead to [`Phase::Stopping`]: the desired joint
+//! velocity becomes zero and the limiter brings the arm to rest within its acceleration limits.
+//!
+//! **Feedback.** `e_p` of eq. 20 is computed on the direct kinematics of the *commanded* joint
+//! positions, the reference the C4G's own servo tracks in mode 4. Closing `K_p = 500/s` at 2 ms
+//! around the measured positions would put the C4G's servo lag inside a loop with `K_p·Δt = 1`.
+//! The measured joints initialise the command on the first cycle.
+//!
+//! **Saturations** (the paper notes its bounded quantities "can be also saturated by
+//! programming code"): the feedback term `K_p·e_p` of eq. 20 is bounded in norm by
+//! `max_position_correction_mps`, and the camera's angular velocity by
+//! `max_angular_velocity_rad_per_s`. Without them a lag of the arm behind its path (an axis at
+//! its limit) asks for tens of m/s, and scaling that into the joint limits also scales away the
+//! rotation that keeps the ball in view; in the closed-loop test the ball then leaves the image
+//! during the baseline.
+
+use crate::ball::{BallOrigin, BallPredictor, PredictedBall};
+use crate::config::{ControllerConfig, ControllerConfigError};
+use crate::limits::{CommandLimiter, JointCommand};
+use crate::reference::{Baseline, FollowThrough, Reference};
+use crate::servo::{
+    BallRelativeMotion, RotationGains, align_optical_axis, rotation_velocity, translation_velocity,
+};
+use crate::spline::{CartesianLimits, ReplannedPath};
+use nalgebra::{Matrix3, Point2, Vector2, Vector3, Vector6};
+use shared_types::camera::CameraIntrinsics;
+use shared_types::flight::BallisticModel;
+use shared_types::kinematics::{JointVector, SmartSixOnTrack, TwistResolution};
+use shared_types::messages::{BallEstimate, Detection, GripperAction, MotionClass};
+
+/// The joints as the C4G measured them this cycle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MeasuredJoints {
+    /// `q` (rad, track m).
+    pub positions: JointVector,
+    /// `q̇` (rad/s, track m/s).
+    pub velocities: JointVector,
+}
+
+/// Why the controller is stopping.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StopReason {
+    /// No detection for `ball_lost_secs` before the final estimate.
+    BallLost,
+    /// No estimate for `estimate_timeout_secs` before the final one.
+    EstimatesStopped,
+    /// No first estimate within `first_estimate_timeout_secs` of the first detection.
+    NoFirstEstimate,
+    /// The final estimate has no reachable catch point.
+    NoCatchPoint,
+    /// [`Controller::request_stop`] was called (shutdown).
+    Requested,
+}
+
+/// Where the controller is in a throw (see the module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Phase {
+    /// Holding still, waiting for the ball.
+    Idle,
+    /// On the initial baseline.
+    Baseline,
+    /// On a path replanned on the latest estimate.
+    Tracking,
+    /// On the path of the final estimate.
+    Catching,
+    /// After the catch time, slowing down along the ball's path.
+    FollowThrough,
+    /// The follow-through ended.
+    Done,
+    /// Decelerating to rest.
+    Stopping(StopReason),
+}
+
+/// The output of one cycle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Command {
+    /// The joint targets, within every limit.
+    pub joints: JointCommand,
+    /// What the gripper should be doing.
+    pub gripper: GripperAction,
+    /// The phase after this cycle.
+    pub phase: Phase,
+    /// The desired camera position `p_c,d` (m, world).
+    pub desired_camera_position: Vector3<f64>,
+}
+
+/// The catch of the final estimate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct CatchPlan {
+    /// `t_f` (s).
+    end_secs: f64,
+    /// Desired optical axis (world, unit).
+    optical_axis: Vector3<f64>,
+}
+
+/// The throw being handled.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+struct Throw {
+    first_detection_secs: Option<f64>,
+    last_detection_secs: Option<f64>,
+    last_detection_sequence: Option<u64>,
+    last_s: Vector2<f64>,
+    last_estimate_key: Option<(u64, u64, u32)>,
+    last_estimate_secs: Option<f64>,
+    catch: Option<CatchPlan>,
+    /// Optical axis to hold for a rolling ball (world, unit).
+    rolling_axis: Option<Vector3<f64>>,
+}
+
+/// The catching controller (paper VI and VII).
+#[derive(Debug, Clone)]
+pub struct Controller {
+    config: ControllerConfig,
+    robot: SmartSixOnTrack,
+    camera: CameraIntrinsics,
+    limiter: CommandLimiter,
+    predictor: BallPredictor,
+    resolution: TwistResolution,
+    gains: RotationGains,
+    epoch_nanos: Option<u64>,
+    command: Option<JointCommand>,
+    reference: Reference,
+    phase: Phase,
+    gripper: GripperAction,
+    throw: Throw,
+}
+
+/// Why a [`Controller`] could not be built.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ControllerBuildError {
+    /// The controller configuration is unusable.
+    #[error(transparent)]
+    Config(#[from] ControllerConfigError),
+    /// The robot model is unusable.
+    #[error("controller: {0}")]
+    Robot(#[from] shared_types::kinematics::ModelConfigError),
+    /// The camera's focal length is not positive and finite.
+    #[error("controller: camera focal length {0} px is unusable")]
+    Camera(f64),
+}
+
+impl Controller {
+    /// A controller for `robot` seeing through `camera`.
+    pub fn new(
+        config: ControllerConfig,
+        robot: SmartSixOnTrack,
+        camera: CameraIntrinsics,
+    ) -> Result<Self, ControllerBuildError> {
+        config.validate()?;
+        robot.validate()?;
+        for focal in [camera.focal_x_px, camera.focal_y_px] {
+            if !(focal.is_finite() && focal > 0.0) {
+                return Err(ControllerBuildError::Camera(focal));
+            }
+        }
+        let model = BallisticModel::new(&config.flight).map_err(ControllerConfigError::from)?;
+        Ok(Self {
+            limiter: CommandLimiter::new(&robot, config.cycle_secs),
+            predictor: BallPredictor::new(model),
+            resolution: TwistResolution {
+                damping: config.pseudo_inverse_damping,
+                track_weight: config.track_weight,
+            },
+            gains: RotationGains {
+                k_o_per_s: config.rotation_gain_per_s,
+                e_b1_px: config.dead_zone_px,
+                e_b2_px: config.gain_growth_threshold_px,
+                beta_o: config.gain_growth_rate,
+                max_gain_per_s: config.max_rotation_gain_per_s,
+            },
+            config,
+            robot,
+            camera,
+            epoch_nanos: None,
+            command: None,
+            reference: Reference::Hold(Vector3::zeros()),
+            phase: Phase::Idle,
+            gripper: GripperAction::Open,
+            throw: Throw::default(),
+        })
+    }
+
+    /// The current phase.
+    pub fn phase(&self) -> Phase {
+        self.phase
+    }
+
+    /// The last command, `None` before the first cycle.
+    pub fn last_command(&self) -> Option<&JointCommand> {
+        self.command.as_ref()
+    }
+
+    /// The robot model in use.
+    pub fn robot(&self) -> &SmartSixOnTrack {
+        &self.robot
+    }
+
+    /// Asks for a stop (shutdown): the arm decelerates to rest within its limits.
+    pub fn request_stop(&mut self) {
+        self.phase = Phase::Stopping(StopReason::Requested);
+    }
+
+    /// Forgets the throw and waits, holding still, for the next one. Meant for when the arm is
+    /// at rest (`Done` or `Stopping`); the command continues from the last one.
+    pub fn reset_for_next_throw(&mut self) {
+        self.throw = Throw::default();
+        self.phase = Phase::Idle;
+        self.gripper = GripperAction::Open;
+        if let Some(command) = self.command {
+            let position = self
+                .robot
+                .world_from_camera(&command.positions)
+                .translation
+                .vector;
+            self.reference = Reference::Hold(position);
+        }
+    }
+
+    /// The safe reply when this cycle's computation would overrun: the last command's velocity
+    /// carried on for one cycle, through the limiter (so still within every limit and braking
+    /// before any position limit). No kinematics, no prediction. `None` before the first cycle.
+    pub fn extrapolate(&mut self) -> Option<Command> {
+        let previous = self.command?;
+        let joints = self.limiter.limit(&previous, &previous.velocities);
+        self.command = Some(joints);
+        Some(Command {
+            joints,
+            gripper: self.gripper,
+            phase: self.phase,
+            desired_camera_position: self.reference_position_hint(),
+        })
+    }
+
+    fn reference_position_hint(&self) -> Vector3<f64> {
+        match self.reference {
+            Reference::Hold(position) => position,
+            Reference::Baseline(b) => b.start_position,
+            Reference::Replanned(p) => p.end.position,
+            Reference::FollowThrough(f) => f.start_position,
+        }
+    }
+
+    /// Seconds since the first cycle of a CLOCK_MONOTONIC stamp (negative before it).
+    fn secs(&self, stamp_nanos: u64) -> f64 {
+        let epoch = self.epoch_nanos.unwrap_or(stamp_nanos);
+        (i128::from(stamp_nanos) - i128::from(epoch)) as f64 * 1e-9
+    }
+
+    /// One control cycle at `now_nanos`: the next joint targets from the measured joints, the
+    /// latest estimate and the latest detection (either may be the same as last cycle's).
+    pub fn step(
+        &mut self,
+        now_nanos: u64,
+        measured: &MeasuredJoints,
+        latest_estimate: Option<&BallEstimate>,
+        latest_detection: Option<&Detection>,
+    ) -> Command {
+        let previous = match self.command {
+            Some(command) => command,
+            None => self.initialise(now_nanos, measured),
+        };
+        let t = self.secs(now_nanos);
+        let world_from_camera = self.robot.world_from_camera(&previous.positions);
+        let camera_position = world_from_camera.translation.vector;
+        let rotation: Matrix3<f64> = world_from_camera.rotation.to_rotation_matrix().into_inner();
+
+        if let Some(detection) = latest_detection {
+            self.ingest_detection(t, detection);
+        }
+        if let Some(estimate) = latest_estimate {
+            self.ingest_estimate(t, estimate);
+        }
+        self.advance_phase(t);
+
+        // At rest in Idle and Done, decelerating in Stopping: no servo, no null-space motion.
+        let desired_velocities =
+            if matches!(self.phase, Phase::Idle | Phase::Done | Phase::Stopping(_)) {
+                JointVector::zeros()
+            } else {
+                let desired = self.reference.state_at(t);
+                // Eq. 20, with the feedback term K_p·e_p bounded in norm: after the arm has lagged
+                // its path (an axis at its limit), 500/s times the lag would ask for tens of m/s,
+                // and scaling that into the joint limits would also stop the rotation that keeps
+                // the ball in view.
+                let feedforward = desired.velocity;
+                let corrected = translation_velocity(
+                    &feedforward,
+                    &desired.position,
+                    &camera_position,
+                    &Vector3::from(self.config.translation_gain_per_s),
+                );
+                let correction = corrected - feedforward;
+                let bound = self.config.max_position_correction_mps;
+                let linear = if correction.norm() > bound {
+                    feedforward + correction * (bound / correction.norm())
+                } else {
+                    corrected
+                };
+                let angular = self.angular_velocity(t, &linear, &camera_position, &rotation);
+                let angular_cap = self.config.max_angular_velocity_rad_per_s;
+                let angular = if angular.norm() > angular_cap {
+                    angular * (angular_cap / angular.norm())
+                } else {
+                    angular
+                };
+                let secondary = self
+                    .robot
+                    .joint_limit_distance_gradient(&previous.positions)
+                    * self.config.null_space_gain;
+                let twist = Vector6::new(
+                    linear.x, linear.y, linear.z, angular.x, angular.y, angular.z,
+                );
+                self.robot
+                    .joint_velocities_for_camera_twist(
+                        &previous.positions,
+                        &twist,
+                        &secondary,
+                        &self.resolution,
+                    )
+                    .unwrap_or_else(|_| JointVector::zeros())
+            };
+        let joints = self.limiter.limit(&previous, &desired_velocities);
+        self.command = Some(joints);
+        Command {
+            joints,
+            gripper: self.gripper,
+            phase: self.phase,
+            desired_camera_position: self.reference.state_at(t).position,
+        }
+    }
+
+    /// First cycle: start from the measured joints (clamped into range), at rest.
+    fn initialise(&mut self, now_nanos: u64, measured: &MeasuredJoints) -> JointCommand {
+        self.epoch_nanos = Some(now_nanos);
+        let finite = measured.positions.iter().all(|v| v.is_finite());
+        let middle = (self.robot.position_min() + self.robot.position_max()) * 0.5;
+        let positions =
+            self.robot
+                .clamp_positions(if finite { &measured.positions } else { &middle });
+        let command = JointCommand {
+            positions,
+            velocities: JointVector::zeros(),
+        };
+        let camera = self.robot.world_from_camera(&positions).translation.vector;
+        self.reference = Reference::Hold(camera);
+        self.command = Some(command);
+        command
+    }
+
+    fn ingest_detection(&mut self, t: f64, detection: &Detection) {
+        if self.throw.last_detection_sequence == Some(detection.frame_sequence) {
+            return;
+        }
+        let Some(circle) = detection.best() else {
+            return;
+        };
+        if !(circle.centre_x_px.is_finite() && circle.centre_y_px.is_finite()) {
+            return;
+        }
+        let mid_exposure = detection.exposure_start_nanos / 2
+            + detection.exposure_end_nanos / 2
+            + (detection.exposure_start_nanos % 2 + detection.exposure_end_nanos % 2) / 2;
+        // A stamp from the future (clock trouble) is taken as now.
+        let seen_secs = self.secs(mid_exposure).min(t);
+        self.throw.last_detection_sequence = Some(detection.frame_sequence);
+        self.throw.last_detection_secs = Some(seen_secs);
+        self.throw.last_s = self
+            .camera
+            .normalise(Point2::new(circle.centre_x_px, circle.centre_y_px));
+        if self.throw.first_detection_secs.is_none() && self.phase == Phase::Idle {
+            self.throw.first_detection_secs = Some(seen_secs);
+            let prior_velocity = Vector3::from(self.config.prior_ball_velocity_mps);
+            self.predictor.set_origin(BallOrigin {
+                t0_secs: seen_secs,
+                p0: Vector3::from(self.config.prior_ball_position_m),
+                v0: prior_velocity,
+                rolling: false,
+            });
+            let start = self.reference.state_at(t);
+            self.reference = Reference::Baseline(Baseline {
+                start_secs: t,
+                start_position: start.position,
+                direction: Baseline::direction_orthogonal_to(
+                    &prior_velocity,
+                    &Vector3::from(self.config.baseline_preferred_direction),
+                ),
+                length_m: self.config.baseline_length_m,
+                duration_secs: self.config.baseline_duration_secs,
+            });
+            self.phase = Phase::Baseline;
+        }
+    }
+
+    fn ingest_estimate(&mut self, t: f64, estimate: &BallEstimate) {
+        let key = (estimate.sequence, estimate.t0_nanos, estimate.flags);
+        if self.throw.last_estimate_key == Some(key)
+            || !matches!(self.phase, Phase::Baseline | Phase::Tracking)
+        {
+            return;
+        }
+        self.throw.last_estimate_key = Some(key);
+        self.throw.last_estimate_secs = Some(t);
+        let rolling = MotionClass::try_from(estimate.motion_class) == Ok(MotionClass::Rolling);
+        let p0 = Vector3::from(estimate.p0_in_world_m);
+        let v0 = Vector3::from(estimate.v0_in_world_mps);
+        if p0.iter().chain(v0.iter()).all(|v| v.is_finite()) {
+            self.predictor.set_origin(BallOrigin {
+                t0_secs: self.secs(estimate.t0_nanos),
+                p0,
+                v0,
+                rolling,
+            });
+        }
+        if !estimate.has_catch_point() {
+            if estimate.is_final() {
+                self.phase = Phase::Stopping(StopReason::NoCatchPoint);
+            }
+            return;
+        }
+        let catch_point = Vector3::from(estimate.catch_point_in_world_m);
+        let ball_velocity = Vector3::from(estimate.ball_velocity_at_catch_mps);
+        let end_secs = self.secs(estimate.catch_time_nanos);
+        let (optical_axis, target, velocity) = if rolling {
+            // V-D: optical axis parallel to the floor, facing the incoming ball, the camera at
+            // its safety height.
+            let horizontal = Vector3::new(-ball_velocity.x, -ball_velocity.y, 0.0);
+            let axis = horizontal.try_normalize(1e-6).unwrap_or_else(Vector3::x);
+            let mut target = catch_point - axis * self.config.grasp_offset_m;
+            target.z = self.config.floor_height_m + self.config.rolling_camera_height_m;
+            let velocity = Vector3::new(ball_velocity.x, ball_velocity.y, 0.0);
+            (axis, target, velocity)
+        } else {
+            // V-E: optical axis along the tangent of the ball's path, facing the ball.
+            let axis = (-ball_velocity)
+                .try_normalize(1e-6)
+                .unwrap_or_else(Vector3::x);
+            (
+                axis,
+                catch_point - axis * self.config.grasp_offset_m,
+                ball_velocity,
+            )
+        };
+        let finite = target.iter().chain(velocity.iter()).all(|v| v.is_finite());
+        if finite && end_secs - t >= self.config.min_replan_horizon_secs {
+            let start = self.reference.state_at(t);
+            let limits = CartesianLimits {
+                max_acceleration_mps2: self.config.max_cartesian_acceleration_mps2,
+                max_velocity_mps: self.config.max_cartesian_velocity_mps,
+            };
+            if let Ok(path) =
+                ReplannedPath::solve_scaled(t, &start, end_secs, &target, &velocity, &limits)
+            {
+                self.reference = Reference::Replanned(path);
+                if self.phase == Phase::Baseline {
+                    self.phase = Phase::Tracking;
+                }
+            }
+        }
+        self.throw.rolling_axis = rolling.then_some(optical_axis);
+        if estimate.is_final() {
+            if let Reference::Replanned(path) = self.reference {
+                self.throw.catch = Some(CatchPlan {
+                    end_secs: path.end_secs,
+                    optical_axis,
+                });
+                self.phase = Phase::Catching;
+            } else {
+                self.phase = Phase::Stopping(StopReason::NoCatchPoint);
+            }
+        }
+    }
+
+    /// Timeouts, the gripper and the end of the path.
+    fn advance_phase(&mut self, t: f64) {
+        match self.phase {
+            Phase::Baseline | Phase::Tracking => {
+                let lost = self
+                    .throw
+                    .last_detection_secs
+                    .is_none_or(|seen| t - seen > self.config.ball_lost_secs);
+                let estimates_stopped = match self.throw.last_estimate_secs {
+                    Some(last) => t - last > self.config.estimate_timeout_secs,
+                    None => false,
+                };
+                let no_first = self.throw.last_estimate_secs.is_none()
+                    && self
+                        .throw
+                        .first_detection_secs
+                        .is_some_and(|first| t - first > self.config.first_estimate_timeout_secs);
+                if lost {
+                    self.phase = Phase::Stopping(StopReason::BallLost);
+                } else if estimates_stopped {
+                    self.phase = Phase::Stopping(StopReason::EstimatesStopped);
+                } else if no_first {
+                    self.phase = Phase::Stopping(StopReason::NoFirstEstimate);
+                }
+            }
+            Phase::Catching => {
+                let Some(plan) = self.throw.catch else {
+                    return;
+                };
+                if t >= plan.end_secs - self.config.gripper_closing_secs {
+                    self.gripper = GripperAction::Close;
+                }
+                if t >= plan.end_secs {
+                    if let Reference::Replanned(path) = self.reference {
+                        self.reference = Reference::FollowThrough(FollowThrough::new(
+                            path.end_secs,
+                            path.end.position,
+                            path.end.velocity,
+                            self.config.follow_through_secs,
+                            self.config.follow_through_max_distance_m,
+                        ));
+                    }
+                    self.phase = Phase::FollowThrough;
+                }
+            }
+            Phase::FollowThrough => {
+                if let Reference::FollowThrough(follow) = self.reference
+                    && t >= follow.start_secs + follow.duration_secs
+                {
+                    self.reference = Reference::Hold(follow.state_at(t).position);
+                    self.phase = Phase::Done;
+                }
+            }
+            Phase::Idle | Phase::Done | Phase::Stopping(_) => {}
+        }
+    }
+
+    /// `ω_c` in the world frame for this phase.
+    fn angular_velocity(
+        &mut self,
+        t: f64,
+        linear_in_world: &Vector3<f64>,
+        camera_position: &Vector3<f64>,
+        rotation: &Matrix3<f64>,
+    ) -> Vector3<f64> {
+        let gain = self.config.alignment_gain_per_s;
+        match self.phase {
+            Phase::Catching | Phase::FollowThrough => match self.throw.catch {
+                Some(plan) => align_optical_axis(rotation, &plan.optical_axis, gain),
+                None => Vector3::zeros(),
+            },
+            Phase::Baseline | Phase::Tracking => {
+                if let Some(axis) = self.throw.rolling_axis {
+                    return align_optical_axis(rotation, &axis, gain);
+                }
+                let Some(ball) = self.predictor.predict(t) else {
+                    return Vector3::zeros();
+                };
+                rotation * self.servo_rotation(t, &ball, linear_in_world, camera_position, rotation)
+            }
+            Phase::Idle | Phase::Done | Phase::Stopping(_) => Vector3::zeros(),
+        }
+    }
+
+    /// Eq. 21 with the image error of the freshest measurement, or of the prediction when the
+    /// last detection is stale. Camera frame.
+    fn servo_rotation(
+        &self,
+        t: f64,
+        ball: &PredictedBall,
+        linear_in_world: &Vector3<f64>,
+        camera_position: &Vector3<f64>,
+        rotation: &Matrix3<f64>,
+    ) -> Vector3<f64> {
+        let relative =
+            BallRelativeMotion::new(&ball.position, &ball.velocity, camera_position, rotation);
+        let fresh = self
+            .throw
+            .last_detection_secs
+            .is_some_and(|seen| t - seen <= self.config.detection_fresh_secs);
+        let p = relative.position_in_camera;
+        let s = if fresh {
+            self.throw.last_s
+        } else if p.z > 0.05 {
+            Vector2::new(p.x / p.z, p.y / p.z)
+        } else {
+            return Vector3::zeros();
+        };
+        let focal = 0.5 * (self.camera.focal_x_px + self.camera.focal_y_px);
+        let linear_in_camera = rotation.transpose() * linear_in_world;
+        rotation_velocity(&s, focal, &linear_in_camera, &relative, &self.gains)
+    }
+}

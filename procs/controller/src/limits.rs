@@ -1,0 +1,217 @@
+//! The joint command never leaves the robot's limits.
+//!
+//! Every cycle the controller turns a desired joint velocity `q̇*` into the next command
+//! `(q_{k+1}, q̇_{k+1})`, `q_{k+1} = q_k + q̇_{k+1}·Δt`, from the previous command `(q_k, q̇_k)`:
+//!
+//! 1. **Velocity**: `q̇*` is scaled as a whole, `s·q̇*` with the largest `s ≤ 1` that respects
+//!    every axis' top speed, so the direction of motion in joint space (and, to first order, the
+//!    camera's Cartesian direction) is kept.
+//! 2. **Acceleration**: the change of the arm joints is scaled as a whole,
+//!    `q̇_k + r·(s·q̇* − q̇_k)`, with the largest `r ≤ 1` such that
+//!    `|q̇_{k+1,i} − q̇_{k,i}| ≤ q̈_max,i·Δt` on every joint, so the direction of the change is
+//!    kept (clamping joints one by one would turn a wrist rotation into another one). The track
+//!    is clamped on its own: a common factor would let the slow track (2 m/s²) throttle the
+//!    whole arm; the path error this causes while it catches up is what eq. 20's feedback
+//!    corrects.
+//! 3. **Position**: each axis must be able to stop before its limit decelerating at its
+//!    `q̈_max`. With `c = q̈_max·Δt`, the distance a discrete stop from `v` covers is at most
+//!    `U(v) = v²/(2q̈_max) + v·Δt/2 + q̈_max·Δt²/8`, and `U(v − c) = U(v) − v·Δt` exactly, so a
+//!    command with `U(q̇_{k+1}) ≤ d_k` (the distance left to the limit) keeps the next cycle's
+//!    full-deceleration command feasible: the constraint can never trap the axis. Should rounding
+//!    ever leave an axis with no feasible velocity, it decelerates towards rest at `q̈_max`.
+//!
+//! Non-finite desired velocities become a stop.
+
+use shared_types::kinematics::{AXES, JointVector, SmartSixOnTrack, TRACK_INDEX};
+
+/// A joint command: absolute position and velocity (mode 4 of the C4G).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct JointCommand {
+    /// `q` (rad, track m).
+    pub positions: JointVector,
+    /// `q̇` (rad/s, track m/s).
+    pub velocities: JointVector,
+}
+
+/// Applies the position, velocity and acceleration limits of a robot model.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CommandLimiter {
+    min: JointVector,
+    max: JointVector,
+    velocity_max: JointVector,
+    acceleration_max: JointVector,
+    cycle_secs: f64,
+}
+
+/// Relative margin on the braking distance, against rounding.
+const BRAKING_MARGIN: f64 = 1e-9;
+
+impl CommandLimiter {
+    /// The limits of `robot` at a cycle of `cycle_secs`.
+    pub fn new(robot: &SmartSixOnTrack, cycle_secs: f64) -> Self {
+        Self {
+            min: robot.position_min(),
+            max: robot.position_max(),
+            velocity_max: robot.velocity_max(),
+            acceleration_max: robot.acceleration_max(),
+            cycle_secs,
+        }
+    }
+
+    /// The cycle `Δt` (s).
+    pub fn cycle_secs(&self) -> f64 {
+        self.cycle_secs
+    }
+
+    /// Largest speed from which axis `i` can still stop within `distance` (see the module docs):
+    /// the positive root of `U(v) = d`, 0 when even a standstill's rounding term exceeds `d`.
+    fn braking_speed(&self, i: usize, distance: f64) -> f64 {
+        let a = self.acceleration_max[i];
+        let dt = self.cycle_secs;
+        let d = distance * (1.0 - BRAKING_MARGIN) - a * dt * dt / 8.0;
+        if d <= 0.0 {
+            return 0.0;
+        }
+        // v²/(2a) + v·dt/2 − d = 0  →  v = a·(−dt/2 + √(dt²/4 + 2d/a)).
+        a * (-dt / 2.0 + (dt * dt / 4.0 + 2.0 * d / a).sqrt())
+    }
+
+    /// The next command from `previous` towards `desired_velocities`.
+    pub fn limit(&self, previous: &JointCommand, desired_velocities: &JointVector) -> JointCommand {
+        let desired = if desired_velocities.iter().all(|v| v.is_finite()) {
+            *desired_velocities
+        } else {
+            JointVector::zeros()
+        };
+        // 1. Velocity: scale the whole vector.
+        let mut speed_scale = 1.0_f64;
+        for i in 0..AXES {
+            if desired[i].abs() > self.velocity_max[i] {
+                speed_scale = speed_scale.min(self.velocity_max[i] / desired[i].abs());
+            }
+        }
+        let target = desired * speed_scale;
+        // 2–3. Per-axis window of the next velocity: acceleration, speed and braking bounds.
+        let mut low = JointVector::zeros();
+        let mut high = JointVector::zeros();
+        for i in 0..AXES {
+            let step = self.acceleration_max[i] * self.cycle_secs;
+            let up = self.braking_speed(i, self.max[i] - previous.positions[i]);
+            let down = self.braking_speed(i, previous.positions[i] - self.min[i]);
+            low[i] = (previous.velocities[i] - step)
+                .max(-self.velocity_max[i])
+                .max(-down);
+            high[i] = (previous.velocities[i] + step)
+                .min(self.velocity_max[i])
+                .min(up);
+        }
+        // Arm joints: the largest common r ∈ [0, 1] with previous + r·(target − previous) inside
+        // every window, so the arm's (and the camera's) direction of change is kept. The track
+        // is clamped on its own.
+        let change = target - previous.velocities;
+        let mut ratio = 1.0_f64;
+        for i in 0..TRACK_INDEX {
+            let from = previous.velocities[i];
+            if from < low[i] || from > high[i] {
+                continue; // outside its own window: clamped below
+            }
+            if from + change[i] > high[i] {
+                ratio = ratio.min((high[i] - from) / change[i]);
+            } else if from + change[i] < low[i] {
+                ratio = ratio.min((low[i] - from) / change[i]);
+            }
+        }
+        let mut velocities = previous.velocities + change * ratio.max(0.0);
+        velocities[TRACK_INDEX] = target[TRACK_INDEX];
+        for i in 0..AXES {
+            velocities[i] = if low[i] <= high[i] {
+                velocities[i].max(low[i]).min(high[i])
+            } else {
+                // Only reachable through rounding: decelerate towards rest as hard as allowed.
+                let step = self.acceleration_max[i] * self.cycle_secs;
+                let from = previous.velocities[i];
+                0.0_f64.max(from - step).min(from + step)
+            };
+        }
+        let positions = (previous.positions + velocities * self.cycle_secs).zip_zip_map(
+            &self.min,
+            &self.max,
+            |q, lo, hi| q.max(lo).min(hi),
+        );
+        JointCommand {
+            positions,
+            velocities,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+
+    fn sut() -> (SmartSixOnTrack, CommandLimiter) {
+        let robot = SmartSixOnTrack::default();
+        let limiter = CommandLimiter::new(&robot, 0.002);
+        (robot, limiter)
+    }
+
+    #[test]
+    fn a_too_fast_request_is_scaled_as_a_whole_keeping_its_direction_once_ramped_up() {
+        let (robot, limiter) = sut();
+        let vmax = robot.velocity_max();
+        let desired = vmax * 3.0;
+        // Started far from the limits the request points away from, so that no braking bound
+        // acts; after 0.52 s every axis (the track last, 1 m/s at 2 m/s²) has ramped up.
+        let mut ramped = JointCommand {
+            positions: JointVector::from([0.0, 0.3, -2.5, -3.0, -1.5, 0.0, -1.0]),
+            velocities: JointVector::zeros(),
+        };
+        for _ in 0..260 {
+            ramped = limiter.limit(&ramped, &desired);
+        }
+        let direction = ramped.velocities.normalize();
+        assert_relative_eq!(direction, desired.normalize(), epsilon = 1e-9);
+        assert!(robot.check_velocities(&ramped.velocities).is_ok());
+    }
+
+    #[test]
+    fn an_axis_driven_at_its_limit_stops_at_it_without_overshoot() {
+        let (robot, limiter) = sut();
+        let mut command = JointCommand {
+            positions: JointVector::from([2.5, 0.3, -1.2, 0.0, 0.5, 0.0, 1.2]),
+            velocities: JointVector::zeros(),
+        };
+        let push = JointVector::from([10.0, 0.0, 0.0, 0.0, 0.0, 0.0, 5.0]);
+        let amax = robot.acceleration_max();
+        for _ in 0..3000 {
+            let next = limiter.limit(&command, &push);
+            assert!(robot.check_positions(&next.positions).is_ok());
+            assert!(robot.check_velocities(&next.velocities).is_ok());
+            let acceleration = (next.velocities - command.velocities) / 0.002;
+            for i in 0..AXES {
+                assert!(acceleration[i].abs() <= amax[i] * (1.0 + 1e-9));
+            }
+            command = next;
+        }
+        // Both pushed axes came to rest close to their upper limits.
+        let max = robot.position_max();
+        assert!(command.velocities[0].abs() < 1e-9);
+        assert!(max[0] - command.positions[0] < 0.01);
+        assert!(max[6] - command.positions[6] < 0.01);
+    }
+
+    #[test]
+    fn a_nan_request_brings_the_arm_to_rest() {
+        let (_, limiter) = sut();
+        let mut command = JointCommand {
+            positions: JointVector::from([0.0, 0.3, -1.2, 0.0, 0.5, 0.0, 0.0]),
+            velocities: JointVector::from([1.0, -0.5, 0.2, 2.0, 0.0, 0.0, 0.3]),
+        };
+        let nan = JointVector::repeat(f64::NAN);
+        for _ in 0..500 {
+            command = limiter.limit(&command, &nan);
+        }
+        assert_relative_eq!(command.velocities, JointVector::zeros());
+    }
+}
