@@ -1,6 +1,7 @@
 //! `monocatch`: the user-facing command. Each subcommand is a tool on the running pipeline or
 //! on its data; the pipeline's processes are the `monocatch-<process>` binaries.
 
+mod detect;
 mod frames;
 
 use clap::{Parser, Subcommand};
@@ -15,6 +16,8 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// Find circles in image files, as the detector does on camera frames.
+    Detect(detect::DetectArgs),
     /// Camera frames on the bus.
     #[command(subcommand)]
     Frames(frames::FramesCommand),
@@ -22,6 +25,7 @@ enum Command {
 
 fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
+        Command::Detect(args) => detect::run(&args),
         Command::Frames(command) => frames::run(command),
     }
 }

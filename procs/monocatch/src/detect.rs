@@ -1,0 +1,227 @@
+//! `monocatch detect IMAGE…`: the circles the detector finds in image files, best first.
+
+use std::io::Write;
+use std::path::PathBuf;
+
+use anyhow::{Context, bail};
+use clap::Args;
+use detector::{Circle, Detector, DetectorConfig, GreyImage};
+use serde::Serialize;
+
+/// Options of `monocatch detect`.
+#[derive(Debug, Args)]
+pub struct DetectArgs {
+    /// PNG or PGM images to search.
+    #[arg(required = true)]
+    images: Vec<PathBuf>,
+    /// Radii searched, `MIN..MAX` in pixels (default: the detector's first-detection range).
+    #[arg(long, value_parser = parse_radius_range)]
+    radius: Option<RadiusRange>,
+    /// Print one JSON line per image.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Radii searched, in pixels, both ends included.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RadiusRange {
+    /// Smallest radius.
+    pub min_px: usize,
+    /// Largest radius.
+    pub max_px: usize,
+}
+
+/// Why a `--radius` value is refused.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum RadiusRangeError {
+    /// The text has no `..` between the two radii.
+    #[error("radius range {0:?} is not MIN..MAX (e.g. 10..14)")]
+    Syntax(String),
+    /// One end is not a whole number of pixels.
+    #[error("radius {0:?} is not a whole number of pixels")]
+    NotANumber(String),
+    /// The range is empty or starts at 0.
+    #[error("radius range {min}..{max} must satisfy 1 ≤ MIN ≤ MAX")]
+    Empty {
+        /// The smallest radius given.
+        min: usize,
+        /// The largest radius given.
+        max: usize,
+    },
+}
+
+/// Parses `MIN..MAX`, e.g. `10..14`.
+pub fn parse_radius_range(text: &str) -> Result<RadiusRange, RadiusRangeError> {
+    let (min, max) = text
+        .split_once("..")
+        .ok_or_else(|| RadiusRangeError::Syntax(text.to_owned()))?;
+    let number = |s: &str| {
+        s.trim()
+            .parse::<usize>()
+            .map_err(|_| RadiusRangeError::NotANumber(s.to_owned()))
+    };
+    let (min, max) = (number(min)?, number(max)?);
+    if min == 0 || min > max {
+        return Err(RadiusRangeError::Empty { min, max });
+    }
+    Ok(RadiusRange {
+        min_px: min,
+        max_px: max,
+    })
+}
+
+/// The detector configuration for `radius`: the paper's values, with as many pyramid levels
+/// (up to the default) as keep the smallest radius at 3 px or more on the subsampled image.
+fn config_for(radius: Option<RadiusRange>) -> DetectorConfig {
+    let mut config = DetectorConfig::default();
+    if let Some(range) = radius {
+        config.radius_min_px = range.min_px;
+        config.radius_max_px = range.max_px;
+        config.track_radius_max_px = config.track_radius_max_px.max(range.max_px);
+        while config.pyramid_levels > 0 && range.min_px >> config.pyramid_levels < 3 {
+            config.pyramid_levels -= 1;
+        }
+    }
+    config
+}
+
+/// One circle as printed.
+#[derive(Debug, Serialize)]
+struct CircleJson {
+    x: f64,
+    y: f64,
+    r: f64,
+    score: f32,
+}
+
+/// One image's line of `--json` output.
+#[derive(Debug, Serialize)]
+struct ImageJson<'a> {
+    image: &'a str,
+    circles: Vec<CircleJson>,
+}
+
+fn search(path: &std::path::Path, config: &DetectorConfig) -> anyhow::Result<Vec<Circle>> {
+    let grey = image::open(path)
+        .with_context(|| format!("cannot read {}", path.display()))?
+        .into_luma8();
+    let (width, height) = (grey.width() as usize, grey.height() as usize);
+    let image = GreyImage::new(grey.as_raw(), width, height, width)
+        .with_context(|| format!("{}", path.display()))?;
+    let mut detector =
+        Detector::new(config.clone(), width, height).context("building the detector")?;
+    Ok(detector.detect_full_frame(&image)?.to_vec())
+}
+
+/// Runs `monocatch detect`.
+pub fn run(args: &DetectArgs) -> anyhow::Result<()> {
+    let config = config_for(args.radius);
+    config.validate().context("invalid --radius")?;
+    let mut out = std::io::stdout().lock();
+    let mut failed = 0usize;
+    for path in &args.images {
+        let circles = match search(path, &config) {
+            Ok(circles) => circles,
+            Err(error) => {
+                eprintln!("error: {error:#}");
+                failed += 1;
+                continue;
+            }
+        };
+        let name = path.display().to_string();
+        if args.json {
+            let line = ImageJson {
+                image: &name,
+                circles: circles
+                    .iter()
+                    .map(|c| CircleJson {
+                        x: c.x_px,
+                        y: c.y_px,
+                        r: c.radius_px,
+                        score: c.score,
+                    })
+                    .collect(),
+            };
+            writeln!(out, "{}", serde_json::to_string(&line)?)?;
+        } else {
+            writeln!(out, "{name}: {} circle(s)", circles.len())?;
+            for c in &circles {
+                writeln!(
+                    out,
+                    "  x {:.2} px  y {:.2} px  r {:.2} px  score {:.3}",
+                    c.x_px, c.y_px, c.radius_px, c.score
+                )?;
+            }
+        }
+    }
+    if failed > 0 {
+        bail!(
+            "{failed} of {} images could not be searched",
+            args.images.len()
+        );
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_radius_range_parses_both_ends_inclusive() {
+        assert_eq!(
+            parse_radius_range("10..14"),
+            Ok(RadiusRange {
+                min_px: 10,
+                max_px: 14
+            })
+        );
+        assert_eq!(
+            parse_radius_range("7..7"),
+            Ok(RadiusRange {
+                min_px: 7,
+                max_px: 7
+            })
+        );
+    }
+
+    #[test]
+    fn bad_radius_ranges_are_refused_with_what_is_wrong() {
+        assert_eq!(
+            parse_radius_range("10-14"),
+            Err(RadiusRangeError::Syntax("10-14".to_owned()))
+        );
+        assert_eq!(
+            parse_radius_range("10..x"),
+            Err(RadiusRangeError::NotANumber("x".to_owned()))
+        );
+        assert_eq!(
+            parse_radius_range("..14"),
+            Err(RadiusRangeError::NotANumber(String::new()))
+        );
+        assert_eq!(
+            parse_radius_range("14..10"),
+            Err(RadiusRangeError::Empty { min: 14, max: 10 })
+        );
+        assert_eq!(
+            parse_radius_range("0..3"),
+            Err(RadiusRangeError::Empty { min: 0, max: 3 })
+        );
+        assert!(
+            parse_radius_range("1.5..3")
+                .unwrap_err()
+                .to_string()
+                .contains("\"1.5\"")
+        );
+    }
+
+    #[test]
+    fn small_radii_use_a_shallower_pyramid_and_large_ones_extend_tracking() {
+        let small = config_for(parse_radius_range("3..8").ok());
+        assert_eq!(small.pyramid_levels, 0);
+        assert_eq!(small.validate(), Ok(()));
+        let large = config_for(parse_radius_range("40..90").ok());
+        assert_eq!(large.track_radius_max_px, 90);
+        assert_eq!(large.validate(), Ok(()));
+    }
+}
