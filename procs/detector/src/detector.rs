@@ -46,6 +46,9 @@ pub struct Detection<'a> {
     pub circles: &'a [Circle],
     /// Which search produced them.
     pub search: SearchKind,
+    /// The pixels that search covered: the tracking window clipped to the image, or the
+    /// whole image.
+    pub region: Region,
 }
 
 /// A square search window: the region searched is the square of pixels within `side_px/2`
@@ -153,6 +156,8 @@ pub struct Detector {
     confirmed: Vec<Peak>,
     kept: Vec<Peak>,
     circles: Vec<Circle>,
+    /// The pixels the last search covered.
+    searched: Region,
     track: Option<Track>,
 }
 
@@ -195,6 +200,12 @@ impl Detector {
             confirmed: Vec::with_capacity(confirmed_len),
             kept: Vec::with_capacity(confirmed_len),
             circles: Vec::with_capacity(config.max_candidates),
+            searched: Region {
+                x0: 0,
+                y0: 0,
+                width: 0,
+                height: 0,
+            },
             track: None,
             config,
         })
@@ -272,6 +283,7 @@ impl Detector {
         Ok(Detection {
             circles: &self.circles,
             search,
+            region: self.searched,
         })
     }
 
@@ -359,6 +371,7 @@ impl Detector {
             width: image.width(),
             height: image.height(),
         };
+        self.searched = whole;
         self.confirmed.clear();
         let levels = self.config.pyramid_levels;
         if levels == 0 {
@@ -449,6 +462,7 @@ impl Detector {
         // Saturating float-to-int conversion: far-off windows clip to nothing.
         let (cx, cy) = (window.x_px.round() as i64, window.y_px.round() as i64);
         let region = clip_square(cx, cy, half, image);
+        self.searched = region;
         self.searcher.search(
             self.evaluation,
             image,

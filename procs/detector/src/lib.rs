@@ -46,3 +46,4 @@ pub use detector::{
     Circle, DetectError, Detection, Detector, DetectorCreateError, SearchKind, SearchWindow,
 };
 pub use image::{GreyImage, ImageError};
+pub use sobel::Region;

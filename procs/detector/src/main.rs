@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use anyhow::Context;
 use clap::Parser;
-use detector::{Circle, Detector, DetectorConfig, GreyImage, SearchKind};
+use detector::{Detector, DetectorConfig, GreyImage, SearchKind};
 use iceoryx2::prelude::CallbackProgression;
 use shared_types::bus::Bus;
 use shared_types::clock::monotonic_nanos;
@@ -57,97 +57,13 @@ fn load_config(path: &Path) -> anyhow::Result<DetectorConfig> {
     Ok(config)
 }
 
-/// The ball the detector follows, mirrored from its results so that each detection can say
-/// which window was searched: the library places the window (IV-C) from the last best circle
-/// and the rates of change between the last two window detections.
-#[derive(Debug, Clone, Copy)]
-struct Track {
-    circle: Circle,
-    /// (ẋ, ẏ, ṙ) in px/ns.
-    rates: (f64, f64, f64),
-    stamp_nanos: u64,
-}
-
-impl Track {
-    /// The next track after a search of kind `search` at `stamp_nanos` found `best`.
-    fn next(
-        previous: Option<Self>,
-        best: Option<&Circle>,
-        search: SearchKind,
-        stamp_nanos: u64,
-    ) -> Option<Self> {
-        let best = *best?;
-        let rates = match previous {
-            Some(p) if search == SearchKind::Window && stamp_nanos > p.stamp_nanos => {
-                let dt = (stamp_nanos - p.stamp_nanos) as f64;
-                (
-                    (best.x_px - p.circle.x_px) / dt,
-                    (best.y_px - p.circle.y_px) / dt,
-                    (best.radius_px - p.circle.radius_px) / dt,
-                )
-            }
-            _ => (0.0, 0.0, 0.0),
-        };
-        Some(Self {
-            circle: best,
-            rates,
-            stamp_nanos,
-        })
-    }
-
-    /// The square the tracking window covers at `stamp_nanos` in a `width`×`height` image:
-    /// the predicted centre, a side of `side_per_diameter` diameters, at least `min_side_px`
-    /// and enough for the largest radius searched to move `min_centre_slack_px`.
-    fn window(
-        &self,
-        config: &DetectorConfig,
-        stamp_nanos: u64,
-        width: u32,
-        height: u32,
-    ) -> PixelRect {
-        let w = &config.window;
-        let dt = stamp_nanos.saturating_sub(self.stamp_nanos) as f64;
-        let (vx, vy, vr) = self.rates;
-        let limit = config.track_radius_max_px;
-        let radius = (self.circle.radius_px + vr * dt)
-            .round()
-            .clamp(1.0, limit as f64) as usize;
-        let radius_max_px = radius.saturating_add(w.radius_margin_px).min(limit);
-        let side = (w.side_per_diameter * 2.0 * self.circle.radius_px).round() as usize;
-        let side = side.max(w.min_side_px).max(
-            radius_max_px
-                .saturating_add(w.min_centre_slack_px)
-                .saturating_mul(2)
-                .saturating_add(1),
-        );
-        let half = i64::try_from(side / 2).unwrap_or(i64::MAX);
-        let centre_x = (self.circle.x_px + vx * dt).round() as i64;
-        let centre_y = (self.circle.y_px + vy * dt).round() as i64;
-        let clip = |centre: i64, len: u32| {
-            let lo = centre.saturating_sub(half).clamp(0, i64::from(len));
-            let hi = centre
-                .saturating_add(half)
-                .saturating_add(1)
-                .clamp(0, i64::from(len));
-            (lo as u32, (hi - lo).max(0) as u32)
-        };
-        let (x, width) = clip(centre_x, width);
-        let (y, height) = clip(centre_y, height);
-        PixelRect {
-            x,
-            y,
-            width,
-            height,
-        }
-    }
-}
-
-/// The detector sized for the largest frame seen, and the track mirrored from its results.
+/// The detector sized for the largest frame seen.
 struct Pipeline {
     config: DetectorConfig,
     detector: Detector,
     max_size_px: (usize, usize),
-    track: Option<Track>,
+    /// Exposure end of the last frame searched, to notice a clock that went backwards.
+    last_stamp_nanos: Option<u64>,
     source_start_nanos: Option<u64>,
 }
 
@@ -160,7 +76,7 @@ impl Pipeline {
             config,
             detector,
             max_size_px: (w, h),
-            track: None,
+            last_stamp_nanos: None,
             source_start_nanos: None,
         })
     }
@@ -200,39 +116,36 @@ impl Pipeline {
             self.detector = Detector::new(self.config.clone(), size.0, size.1)
                 .context("rebuilding the detector")?;
             self.max_size_px = size;
-            self.track = None;
         }
         // A restarted source starts a new time line: the old track says nothing about it.
         if self.source_start_nanos != Some(header.source_start_nanos) {
             self.source_start_nanos = Some(header.source_start_nanos);
             self.detector.reset_track();
-            self.track = None;
         }
         let stamp_nanos = header.exposure_end_nanos;
-        if self.track.is_some_and(|t| stamp_nanos < t.stamp_nanos) {
+        if self.last_stamp_nanos.is_some_and(|last| stamp_nanos < last) {
             tracing::warn!(
                 sequence = header.sequence,
                 "frame stamp went backwards: tracking anew"
             );
             self.detector.reset_track();
-            self.track = None;
         }
+        self.last_stamp_nanos = Some(stamp_nanos);
         let found = self.detector.detect(&image, stamp_nanos)?;
-        let whole = PixelRect {
-            x: 0,
-            y: 0,
-            width: header.width,
-            height: header.height,
-        };
-        let (kind, region) = match (found.search, self.track) {
-            (SearchKind::Window, Some(track)) => (
-                messages::SearchKind::TrackingWindow,
-                track.window(&self.config, stamp_nanos, header.width, header.height),
-            ),
-            _ => (messages::SearchKind::FullFrame, whole),
+        let kind = match found.search {
+            SearchKind::Window => messages::SearchKind::TrackingWindow,
+            SearchKind::FullFrame | SearchKind::WindowThenFullFrame => {
+                messages::SearchKind::FullFrame
+            }
         };
         out.search_kind = kind as u32;
-        out.search_region = region;
+        // Image sizes come from a u32 header, so the region's bounds fit a u32.
+        out.search_region = PixelRect {
+            x: found.region.x0 as u32,
+            y: found.region.y0 as u32,
+            width: found.region.width as u32,
+            height: found.region.height as u32,
+        };
         let count = found.circles.len().min(MAX_CIRCLES);
         for (slot, circle) in out.circles.iter_mut().zip(&found.circles[..count]) {
             *slot = messages::Circle {
@@ -243,7 +156,6 @@ impl Pipeline {
             };
         }
         out.circle_count = count as u32;
-        self.track = Track::next(self.track, found.circles.first(), found.search, stamp_nanos);
         Ok(())
     }
 }
@@ -339,71 +251,6 @@ fn main() -> anyhow::Result<()> {
 mod tests {
     use super::*;
 
-    fn circle(x_px: f64, y_px: f64, radius_px: f64) -> Circle {
-        Circle {
-            x_px,
-            y_px,
-            radius_px,
-            score: 0.9,
-            fit_residual_px: None,
-        }
-    }
-
-    #[test]
-    fn the_window_is_centred_on_the_prediction_and_clipped_to_the_image() {
-        let config = DetectorConfig::default();
-        let first = Track::next(
-            None,
-            Some(&circle(50.0, 40.0, 12.0)),
-            SearchKind::FullFrame,
-            0,
-        )
-        .expect("a ball");
-        assert_eq!(
-            first.rates,
-            (0.0, 0.0, 0.0),
-            "no rates from a full-frame search"
-        );
-        // 10 ms later the ball moved 10 px right and 5 px up, in the window.
-        let second = Track::next(
-            Some(first),
-            Some(&circle(60.0, 35.0, 12.0)),
-            SearchKind::Window,
-            10_000_000,
-        )
-        .expect("a ball");
-        // Another 10 ms on it is predicted at (70, 30); the side is the larger of 1.6 × 24 =
-        // 38 px, the 38 px minimum and (12 + 2 + 3)·2 + 1 = 35 px: 19 px each side.
-        let window = second.window(&config, 20_000_000, 160, 120);
-        assert_eq!(
-            window,
-            PixelRect {
-                x: 51,
-                y: 11,
-                width: 39,
-                height: 39
-            }
-        );
-        // Near the top-left corner the square loses what lies outside the image.
-        let corner = Track::next(
-            None,
-            Some(&circle(5.0, 8.0, 12.0)),
-            SearchKind::FullFrame,
-            0,
-        )
-        .expect("a ball")
-        .window(&config, 5_000_000, 160, 120);
-        assert_eq!(
-            corner,
-            PixelRect {
-                x: 0,
-                y: 0,
-                width: 25,
-                height: 28
-            }
-        );
-    }
-
     /// A `width`×`height` frame of a disc of radius 12 centred at (cx, cy), drawn with a
     /// hard edge (a pixel is inside when its centre is), rows `stride` bytes apart.
     fn disc_frame(
@@ -483,16 +330,5 @@ mod tests {
         let mut out = Detection::default();
         sut.detect(&header, &pixels, &mut out);
         assert!(out.best().is_some(), "the disc is found");
-    }
-
-    #[test]
-    fn losing_the_ball_ends_the_track() {
-        let track = Track::next(
-            None,
-            Some(&circle(5.0, 8.0, 12.0)),
-            SearchKind::FullFrame,
-            0,
-        );
-        assert!(Track::next(track, None, SearchKind::WindowThenFullFrame, 1).is_none());
     }
 }

@@ -8,10 +8,14 @@ pub const EPSILON: f32 = 1.0;
 
 /// A rectangle of pixels: columns `x0..x0 + width`, rows `y0..y0 + height`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(crate) struct Region {
+pub struct Region {
+    /// First column.
     pub x0: usize,
+    /// First row.
     pub y0: usize,
+    /// Columns.
     pub width: usize,
+    /// Rows.
     pub height: usize,
 }
 

@@ -4,7 +4,7 @@
 mod common;
 
 use common::{Background, Ball, Conditions, render};
-use detector::{Detector, DetectorConfig, Evaluation, GreyImage, SearchKind};
+use detector::{Detector, DetectorConfig, Evaluation, GreyImage, Region, SearchKind};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -12,6 +12,22 @@ const W: usize = 256;
 const H: usize = 192;
 /// 140 frames per second, as the paper's camera (VIII-A).
 const FRAME_NANOS: u64 = 1_000_000_000 / 140;
+
+const WHOLE: Region = Region {
+    x0: 0,
+    y0: 0,
+    width: W,
+    height: H,
+};
+
+/// Whether the ball's disc lies inside `region`.
+fn holds(region: &Region, ball: &Ball) -> bool {
+    let (x, y, r) = (ball.x_px, ball.y_px, ball.radius_px);
+    region.x0 as f64 <= x - r
+        && region.y0 as f64 <= y - r
+        && x + r <= (region.x0 + region.width) as f64
+        && y + r <= (region.y0 + region.height) as f64
+}
 
 fn ball_at(k: usize) -> Ball {
     // 3 px per frame to the right and 1 down, growing 0.25 px per frame from 11 px.
@@ -47,6 +63,18 @@ fn window_follows_a_moving_growing_ball_and_full_frame_recovers_it() {
             SearchKind::Window
         };
         assert_eq!(detection.search, expected, "frame {k}");
+        if expected == SearchKind::FullFrame {
+            assert_eq!(detection.region, WHOLE);
+        } else {
+            // An odd square of at least the 38 px minimum side, around the ball.
+            let region = detection.region;
+            assert_eq!(region.width, region.height, "frame {k}: {region:?}");
+            assert!(region.width % 2 == 1 && region.width >= 38, "{region:?}");
+            assert!(
+                holds(&region, &ball),
+                "frame {k}: {region:?} misses the ball"
+            );
+        }
         let best = detection.circles[0];
         let centre_err = (best.x_px - ball.x_px).hypot(best.y_px - ball.y_px);
         assert!(
@@ -60,6 +88,10 @@ fn window_follows_a_moving_growing_ball_and_full_frame_recovers_it() {
     let image = GreyImage::new(&empty, W, H, W).unwrap();
     let detection = sut.detect(&image, frames as u64 * FRAME_NANOS).unwrap();
     assert_eq!(detection.search, SearchKind::WindowThenFullFrame);
+    assert_eq!(
+        detection.region, WHOLE,
+        "the last search was the whole image"
+    );
     assert!(detection.circles.is_empty());
     // It comes back elsewhere: a full-frame search (nothing is tracked) finds it.
     let ball = Ball {
@@ -178,4 +210,33 @@ fn all_evaluation_paths_give_identical_circles_and_pyramid_agrees_with_full_sear
         assert!((a[0].x_px - c[0].x_px).hypot(a[0].y_px - c[0].y_px) < 0.1);
         assert!((a[0].radius_px - c[0].radius_px).abs() < 0.1);
     }
+}
+
+#[test]
+fn a_window_at_the_image_border_is_clipped_to_the_image() {
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let background = Background::random(&mut rng, W, H);
+    let conditions = Conditions {
+        noise_sigma: 1.0,
+        gain: 1.0,
+    };
+    let ball = Ball {
+        x_px: 14.2,
+        y_px: 15.6,
+        radius_px: 11.5,
+        ..ball_at(0)
+    };
+    let pixels = render(&mut rng, W, H, &background, &[ball], &conditions);
+    let image = GreyImage::new(&pixels, W, H, W).unwrap();
+    let mut sut = Detector::new(DetectorConfig::default(), W, H).unwrap();
+    assert_eq!(sut.detect(&image, 0).unwrap().search, SearchKind::FullFrame);
+    let detection = sut.detect(&image, FRAME_NANOS).unwrap();
+    assert_eq!(detection.search, SearchKind::Window);
+    let region = detection.region;
+    // The square around (14, 16) reaches past the top-left corner: what is left starts at the
+    // image's first row and column, and is narrower than the full side.
+    assert_eq!((region.x0, region.y0), (0, 0), "{region:?}");
+    let side = 2 * (region.x0 + region.width - 14) - 1;
+    assert!(region.width < side && region.height < side, "{region:?}");
+    assert!(holds(&region, &ball), "{region:?}");
 }
