@@ -21,9 +21,9 @@
 use crate::controller::MeasuredJoints;
 use crate::limits::JointCommand;
 use shared_types::c4g::{
-    AxisMode, AxisToC4g, CellTransmission, CyclicDecodeError, CyclicHeader, EncodeError,
-    INIT_PACKET_LEN, InitDecodeError, InitPacket, MAX_OPEN_AXES, PacketFromC4g, PacketToC4g,
-    STATUS_EXIT_FROM_OPEN, SYNC_PACKETS_AFTER_INIT, SYNC_REPLY_LEN, TransmissionError,
+    AxisMode, AxisRecord, AxisToC4g, CellTransmission, CyclicDecodeError, CyclicHeader,
+    EncodeError, INIT_PACKET_LEN, InitDecodeError, InitPacket, MAX_OPEN_AXES, PacketFromC4g,
+    PacketToC4g, STATUS_EXIT_FROM_OPEN, SYNC_PACKETS_AFTER_INIT, SYNC_REPLY_LEN, TransmissionError,
     reply_sequence,
 };
 use shared_types::kinematics::{AXES, JointVector};
@@ -254,15 +254,7 @@ impl C4gSession {
                 rate.map(|r| r * self.cycle_secs),
             )
         });
-        let mut records = [AxisToC4g {
-            mode: AxisMode::C4gTrajectory,
-            target_position_rev: 0.0,
-            target_velocity_rev_per_cycle: 0.0,
-            measure: 0.0,
-            ffw_velocity_rev_per_cycle: 0.0,
-            ffw_current_a: 0.0,
-            extra: [0.0; 3],
-        }; MAX_OPEN_AXES];
+        let mut records = [AxisToC4g::UNUSED; MAX_OPEN_AXES];
         // Every axis first gets its mode echoed and its actual position, no motion; that stays
         // for axes outside the cell's seven and for cell axes not in mode 4.
         for (slot, from) in records.iter_mut().zip(received.axes()) {
