@@ -31,7 +31,9 @@ use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 
 type PubSubFactory<T, H> = PortFactory<ipc::Service, T, H>;
 
-use crate::messages::{BallEstimate, Detection, FrameHeader, GripperCommand, RobotState};
+use crate::messages::{
+    BallEstimate, CellEvent, CellTruth, Detection, FrameHeader, GripperCommand, RobotState,
+};
 use crate::services::{FRAMES_QOS, FRAMES_SERVICE, Qos, Topic};
 
 /// A bus operation failed. Each variant names the service and what was attempted.
@@ -128,6 +130,8 @@ impl Message for Detection {}
 impl Message for BallEstimate {}
 impl Message for RobotState {}
 impl Message for GripperCommand {}
+impl Message for CellTruth {}
+impl Message for CellEvent {}
 
 /// One process's connection to the bus.
 #[derive(Debug)]
@@ -499,9 +503,10 @@ impl SynchronousMultiplexing for FrameSubscriber {}
 mod tests {
     use super::*;
     use crate::messages::{
-        ESTIMATE_FINAL, FrameHeader, GripperAction, MotionClass, PixelFormat, Stage,
+        BallPhase, ESTIMATE_FINAL, FrameHeader, GripperAction, MotionClass, PixelFormat, Stage,
+        ThrowOutcome,
     };
-    use crate::services::{DETECTIONS, ESTIMATES, GRIPPER, ROBOT_STATE};
+    use crate::services::{CELL_EVENTS, DETECTIONS, ESTIMATES, GRIPPER, ROBOT_STATE, TRUTH};
 
     const WAIT: Duration = Duration::from_secs(5);
 
@@ -567,6 +572,22 @@ mod tests {
             ..Default::default()
         };
         round_trip(&bus, &GRIPPER, command);
+
+        let truth = CellTruth {
+            step: 3,
+            stamp_nanos: 1_000,
+            ball_position_in_world_m: [6.0, 0.1, 1.7],
+            ball_phase: BallPhase::Flying as u32,
+            ..Default::default()
+        };
+        round_trip(&bus, &TRUTH, truth);
+
+        let event = CellEvent {
+            throw_index: 4,
+            outcome: ThrowOutcome::Caught as u32,
+            ..Default::default()
+        };
+        round_trip(&bus, &CELL_EVENTS, event);
     }
 
     #[test]

@@ -487,6 +487,146 @@ pub struct GripperCommand {
     pub trace: Trace,
 }
 
+/// What the ball is doing, as the simulated cell's ground truth reports it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BallPhase {
+    /// No ball in the scene (between throws).
+    Absent = 0,
+    /// In the air.
+    Flying = 1,
+    /// On the floor, its contact point slipping.
+    Sliding = 2,
+    /// On the floor, rolling without slipping.
+    Rolling = 3,
+    /// At rest on the floor.
+    Resting = 4,
+    /// Held between the gripper's fingers.
+    Held = 5,
+}
+
+impl TryFrom<u32> for BallPhase {
+    type Error = UnknownCode;
+    fn try_from(code: u32) -> Result<Self, UnknownCode> {
+        match code {
+            0 => Ok(Self::Absent),
+            1 => Ok(Self::Flying),
+            2 => Ok(Self::Sliding),
+            3 => Ok(Self::Rolling),
+            4 => Ok(Self::Resting),
+            5 => Ok(Self::Held),
+            _ => Err(UnknownCode {
+                what: "ball phase",
+                code,
+            }),
+        }
+    }
+}
+
+/// Ground truth of the simulated cell at one physics step, as a motion-capture system would give
+/// it: the ball, the arm and the gripper. Only the simulated camera and the evaluation read it;
+/// the pipeline never does.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("monocatch::CellTruth/v1")]
+#[repr(C)]
+pub struct CellTruth {
+    /// Counts the cell's physics steps, from 0.
+    pub step: u64,
+    /// Simulation time of this state (CLOCK_MONOTONIC, ns).
+    pub stamp_nanos: u64,
+    /// Index of the current throw in its scenario (meaningful while the ball is not absent).
+    pub throw_index: u64,
+    /// When the current throw was released (CLOCK_MONOTONIC, ns).
+    pub release_nanos: u64,
+    /// Ball centre, world frame (m).
+    pub ball_position_in_world_m: [f64; 3],
+    /// Ball velocity, world frame (m/s).
+    pub ball_velocity_in_world_mps: [f64; 3],
+    /// Ball angular velocity, world frame (rad/s).
+    pub ball_spin_in_world_radps: [f64; 3],
+    /// Ball radius (m).
+    pub ball_radius_m: f64,
+    /// Actual joint positions `q` (rad, last entry m).
+    pub joint_positions: [f64; JOINT_COUNT],
+    /// Actual joint velocities `q̇` (rad/s, last entry m/s).
+    pub joint_velocities: [f64; JOINT_COUNT],
+    /// Camera origin in the world frame (m).
+    pub camera_position_in_world_m: [f64; 3],
+    /// Camera orientation in the world frame as a unit quaternion `[x, y, z, w]`.
+    pub world_from_camera_rotation_xyzw: [f64; 4],
+    /// How far the fingers are closed: 0 open, 1 closed.
+    pub gripper_closure: f64,
+    /// Relative scene illumination the camera sees (1 nominal).
+    pub illumination: f64,
+    /// A [`BallPhase`] code.
+    pub ball_phase: u32,
+    /// Keeps the layout free of implicit padding.
+    pub reserved: u32,
+}
+
+/// How a throw ended, as the cell's gripper judged it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ThrowOutcome {
+    /// The ball was released; the outcome is not known yet.
+    Released = 0,
+    /// The fingers closed with the ball inside the capture volume, slowly enough.
+    Caught = 1,
+    /// The ball's path never entered the arm's reachable workspace: not a miss.
+    OutOfReach = 2,
+    /// The fingers closed before the ball reached the capture volume.
+    ClosedEarly = 3,
+    /// The ball had passed the capture volume when the fingers closed.
+    ClosedLate = 4,
+    /// The fingers closed with the ball beside the capture volume.
+    OutsideVolume = 5,
+    /// The ball hit the gripper or the arm and was deflected.
+    KnockedAway = 6,
+    /// The ball was inside the volume but too fast relative to the gripper.
+    TooFast = 7,
+    /// The fingers never closed while the ball was in play.
+    NeverClosed = 8,
+}
+
+impl TryFrom<u32> for ThrowOutcome {
+    type Error = UnknownCode;
+    fn try_from(code: u32) -> Result<Self, UnknownCode> {
+        match code {
+            0 => Ok(Self::Released),
+            1 => Ok(Self::Caught),
+            2 => Ok(Self::OutOfReach),
+            3 => Ok(Self::ClosedEarly),
+            4 => Ok(Self::ClosedLate),
+            5 => Ok(Self::OutsideVolume),
+            6 => Ok(Self::KnockedAway),
+            7 => Ok(Self::TooFast),
+            8 => Ok(Self::NeverClosed),
+            _ => Err(UnknownCode {
+                what: "throw outcome",
+                code,
+            }),
+        }
+    }
+}
+
+/// An event of the simulated cell: a throw released, or its outcome judged.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("monocatch::CellEvent/v1")]
+#[repr(C)]
+pub struct CellEvent {
+    /// When it happened (CLOCK_MONOTONIC, ns).
+    pub stamp_nanos: u64,
+    /// Index of the throw in its scenario.
+    pub throw_index: u64,
+    /// The ball relative to the grasp centre when the fingers closed, gripper frame (m); zero
+    /// when they did not close.
+    pub ball_in_gripper_m: [f64; 3],
+    /// The ball's speed relative to the gripper when the fingers closed (m/s).
+    pub relative_speed_mps: f64,
+    /// A [`ThrowOutcome`] code.
+    pub outcome: u32,
+    /// A [`MotionClass`] code: the kind of throw the cell made.
+    pub throw_class: u32,
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -510,6 +650,14 @@ mod tests {
         ] {
             assert_eq!(EstimatorKind::try_from(kind as u32), Ok(kind));
         }
+        for code in 0..=5 {
+            assert_eq!(BallPhase::try_from(code).map(|p| p as u32), Ok(code));
+        }
+        for code in 0..=8 {
+            assert_eq!(ThrowOutcome::try_from(code).map(|o| o as u32), Ok(code));
+        }
+        assert!(BallPhase::try_from(6).is_err());
+        assert!(ThrowOutcome::try_from(9).is_err());
         for action in [GripperAction::Open, GripperAction::Close] {
             assert_eq!(GripperAction::try_from(action as u32), Ok(action));
         }
@@ -592,6 +740,11 @@ mod tests {
             2 * 8 + 2 * JOINT_COUNT * 8 + 3 * 8 + 4 * 8 + trace
         );
         assert_eq!(size_of::<GripperCommand>(), 8 + 2 * 4 + trace);
+        assert_eq!(
+            size_of::<CellTruth>(),
+            4 * 8 + 3 * 24 + 8 + 2 * JOINT_COUNT * 8 + 24 + 32 + 2 * 8 + 2 * 4
+        );
+        assert_eq!(size_of::<CellEvent>(), 2 * 8 + 24 + 8 + 2 * 4);
     }
 
     #[test]

@@ -8,7 +8,7 @@
 
 use core::marker::PhantomData;
 
-use crate::messages::{BallEstimate, Detection, GripperCommand, RobotState};
+use crate::messages::{BallEstimate, CellEvent, CellTruth, Detection, GripperCommand, RobotState};
 
 /// The quality of service of one service, fixed when the first process creates it; every process
 /// opens it with the same values, so they always agree.
@@ -102,6 +102,30 @@ pub const GRIPPER: Topic<GripperCommand> = Topic::new(
     Qos {
         history: 1,
         subscriber_max_buffer: 8,
+        max_publishers: 1,
+        max_subscribers: 4,
+    },
+);
+
+/// Ground truth of the simulated cell ([`CellTruth`]) at every physics step (0.25–0.5 ms). Only
+/// the simulated camera, which renders motion blur from it, and the evaluation subscribe: the
+/// pipeline never does, and a test checks it. A buffer of 256 steps holds more than one exposure.
+pub const TRUTH: Topic<CellTruth> = Topic::new(
+    "cell/truth",
+    Qos {
+        history: 0,
+        subscriber_max_buffer: 1024,
+        max_publishers: 1,
+        max_subscribers: 4,
+    },
+);
+
+/// The simulated cell's [`CellEvent`]s: throws released and their outcomes. Evaluation only.
+pub const CELL_EVENTS: Topic<CellEvent> = Topic::new(
+    "cell/events",
+    Qos {
+        history: 4,
+        subscriber_max_buffer: 64,
         max_publishers: 1,
         max_subscribers: 4,
     },
