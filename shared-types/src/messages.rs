@@ -555,8 +555,13 @@ pub struct CellTruth {
     pub world_from_camera_rotation_xyzw: [f64; 4],
     /// How far the fingers are closed: 0 open, 1 closed.
     pub gripper_closure: f64,
-    /// Relative scene illumination the camera sees (1 nominal).
+    /// Relative scene illumination the camera sees (1 nominal), drawn per throw.
     pub illumination: f64,
+    /// Fraction of the light lost where the ball's path crosses shadows, drawn per throw.
+    pub shadow_depth: f64,
+    /// Standard deviation of the camera's sensor noise the scenario asks for (8-bit numbers): the
+    /// scenario owns it, the simulated camera applies it.
+    pub sensor_noise_sd_dn: f64,
     /// A [`BallPhase`] code.
     pub ball_phase: u32,
     /// Keeps the layout free of implicit padding.
@@ -742,7 +747,7 @@ mod tests {
         assert_eq!(size_of::<GripperCommand>(), 8 + 2 * 4 + trace);
         assert_eq!(
             size_of::<CellTruth>(),
-            4 * 8 + 3 * 24 + 8 + 2 * JOINT_COUNT * 8 + 24 + 32 + 2 * 8 + 2 * 4
+            4 * 8 + 3 * 24 + 8 + 2 * JOINT_COUNT * 8 + 24 + 32 + 4 * 8 + 2 * 4
         );
         assert_eq!(size_of::<CellEvent>(), 2 * 8 + 24 + 8 + 2 * 4);
     }
