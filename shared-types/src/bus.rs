@@ -32,7 +32,8 @@ use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 type PubSubFactory<T, H> = PortFactory<ipc::Service, T, H>;
 
 use crate::messages::{
-    BallEstimate, CellEvent, CellTruth, Detection, FrameHeader, GripperCommand, RobotState,
+    BallEstimate, BallMeasurement, CellEvent, CellTruth, Detection, FrameHeader, GripperCommand,
+    Heartbeat, RobotState,
 };
 use crate::services::{FRAMES_QOS, FRAMES_SERVICE, Qos, Topic};
 
@@ -132,6 +133,8 @@ impl Message for RobotState {}
 impl Message for GripperCommand {}
 impl Message for CellTruth {}
 impl Message for CellEvent {}
+impl Message for BallMeasurement {}
+impl Message for Heartbeat {}
 
 /// One process's connection to the bus.
 #[derive(Debug)]
@@ -503,10 +506,12 @@ impl SynchronousMultiplexing for FrameSubscriber {}
 mod tests {
     use super::*;
     use crate::messages::{
-        BallPhase, ESTIMATE_FINAL, FrameHeader, GripperAction, MotionClass, PixelFormat, Stage,
-        ThrowOutcome,
+        BallMeasurement, BallPhase, ESTIMATE_FINAL, FrameHeader, GripperAction, Heartbeat,
+        MotionClass, PixelFormat, Stage, ThrowOutcome,
     };
-    use crate::services::{CELL_EVENTS, DETECTIONS, ESTIMATES, GRIPPER, ROBOT_STATE, TRUTH};
+    use crate::services::{
+        CELL_EVENTS, DETECTIONS, ESTIMATES, GRIPPER, HEARTBEATS, MEASUREMENTS, ROBOT_STATE, TRUTH,
+    };
 
     const WAIT: Duration = Duration::from_secs(5);
 
@@ -588,6 +593,17 @@ mod tests {
             ..Default::default()
         };
         round_trip(&bus, &CELL_EVENTS, event);
+
+        let measurement = BallMeasurement {
+            frame_sequence: 12,
+            centre_x_px: 250.5,
+            radius_px: 11.2,
+            world_from_camera_rotation_xyzw: [0.0, 0.0, 0.0, 1.0],
+            trace,
+            ..Default::default()
+        };
+        round_trip(&bus, &MEASUREMENTS, measurement);
+        round_trip(&bus, &HEARTBEATS, Heartbeat::named("estimator", 42));
     }
 
     #[test]

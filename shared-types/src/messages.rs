@@ -487,6 +487,81 @@ pub struct GripperCommand {
     pub trace: Trace,
 }
 
+/// One measurement of the ball (paper V): a detection paired with the camera pose at its
+/// exposure. The estimator publishes every measurement it uses on a service with a deep history,
+/// so a replacement estimator started mid-throw rebuilds its state from them (hot swap).
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("monocatch::BallMeasurement/v1")]
+#[repr(C)]
+pub struct BallMeasurement {
+    /// The frame the detection came from.
+    pub frame_sequence: u64,
+    /// Time of the measurement: the middle of the exposure (CLOCK_MONOTONIC, ns).
+    pub stamp_nanos: u64,
+    /// Identifies the throw: the stamp of its first measurement (CLOCK_MONOTONIC, ns).
+    pub throw_start_nanos: u64,
+    /// Detected ball centre, image x (px, (0, 0) the centre of the top-left pixel).
+    pub centre_x_px: f64,
+    /// Detected ball centre, image y (px, down).
+    pub centre_y_px: f64,
+    /// Detected ball radius (px).
+    pub radius_px: f64,
+    /// Camera origin in the world frame at the measurement time (m).
+    pub camera_position_in_world_m: [f64; 3],
+    /// Camera orientation in the world frame at the measurement time, unit quaternion `[x, y, z, w]`.
+    pub world_from_camera_rotation_xyzw: [f64; 4],
+    /// Latency stamps of the detection it came from.
+    pub trace: Trace,
+}
+
+/// Bytes of a process name in a [`Heartbeat`].
+pub const PROCESS_NAME_LEN: usize = 32;
+
+/// A process's sign of life, published about ten times a second, for the supervisor.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("monocatch::Heartbeat/v1")]
+#[repr(C)]
+pub struct Heartbeat {
+    /// When it was sent (CLOCK_MONOTONIC, ns).
+    pub stamp_nanos: u64,
+    /// Counts this process's heartbeats, from 0.
+    pub sequence: u64,
+    /// Messages the process has published on its main output so far.
+    pub published: u64,
+    /// Processing time of its latest message (ns; 0 if none yet).
+    pub last_processing_nanos: u64,
+    /// The process's id.
+    pub pid: u32,
+    /// Bytes used in `name`.
+    pub name_len: u32,
+    /// The process's name (UTF-8, `name_len` bytes used).
+    pub name: [u8; PROCESS_NAME_LEN],
+}
+
+impl Heartbeat {
+    /// A heartbeat for the process `name`, truncated to [`PROCESS_NAME_LEN`] bytes at a character
+    /// boundary.
+    pub fn named(name: &str, pid: u32) -> Self {
+        let mut end = name.len().min(PROCESS_NAME_LEN);
+        while !name.is_char_boundary(end) {
+            end -= 1;
+        }
+        let mut heartbeat = Self {
+            pid,
+            name_len: end as u32,
+            ..Self::default()
+        };
+        heartbeat.name[..end].copy_from_slice(&name.as_bytes()[..end]);
+        heartbeat
+    }
+
+    /// The process's name, or `None` if another process wrote bytes that are not UTF-8.
+    pub fn name(&self) -> Option<&str> {
+        let len = (self.name_len as usize).min(PROCESS_NAME_LEN);
+        core::str::from_utf8(&self.name[..len]).ok()
+    }
+}
+
 /// What the ball is doing, as the simulated cell's ground truth reports it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum BallPhase {
@@ -750,6 +825,26 @@ mod tests {
             4 * 8 + 3 * 24 + 8 + 2 * JOINT_COUNT * 8 + 24 + 32 + 4 * 8 + 2 * 4
         );
         assert_eq!(size_of::<CellEvent>(), 2 * 8 + 24 + 8 + 2 * 4);
+        assert_eq!(
+            size_of::<BallMeasurement>(),
+            3 * 8 + 3 * 8 + 24 + 32 + trace
+        );
+        assert_eq!(size_of::<Heartbeat>(), 4 * 8 + 2 * 4 + PROCESS_NAME_LEN);
+    }
+
+    #[test]
+    fn heartbeat_names_are_truncated_at_a_character_boundary() {
+        assert_eq!(Heartbeat::named("detector", 7).name(), Some("detector"));
+        let long = "é".repeat(20); // 40 bytes; 32 is a boundary, 33 would not be
+        assert_eq!(
+            Heartbeat::named(&long, 1).name(),
+            Some("é".repeat(16).as_str())
+        );
+        let odd = format!("x{long}"); // the boundary before byte 32 is byte 31
+        assert_eq!(Heartbeat::named(&odd, 1).name_len, 31);
+        let mut foreign = Heartbeat::named("ok", 1);
+        foreign.name[0] = 0xFF;
+        assert_eq!(foreign.name(), None);
     }
 
     #[test]

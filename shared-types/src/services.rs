@@ -8,7 +8,10 @@
 
 use core::marker::PhantomData;
 
-use crate::messages::{BallEstimate, CellEvent, CellTruth, Detection, GripperCommand, RobotState};
+use crate::messages::{
+    BallEstimate, BallMeasurement, CellEvent, CellTruth, Detection, GripperCommand, Heartbeat,
+    RobotState,
+};
 
 /// The quality of service of one service, fixed when the first process creates it; every process
 /// opens it with the same values, so they always agree.
@@ -80,6 +83,30 @@ pub const ESTIMATES: Topic<BallEstimate> = Topic::new(
         subscriber_max_buffer: 64,
         max_publishers: 2,
         max_subscribers: 8,
+    },
+);
+
+/// Every [`BallMeasurement`] the estimator uses. Two publishers, as for [`ESTIMATES`]; a history
+/// of 512 (more than three seconds at 140 fps, longer than any throw) is the measurement history a
+/// replacement estimator reads when it starts mid-throw.
+pub const MEASUREMENTS: Topic<BallMeasurement> = Topic::new(
+    "estimator/measurements",
+    Qos {
+        history: 512,
+        subscriber_max_buffer: 512,
+        max_publishers: 2,
+        max_subscribers: 8,
+    },
+);
+
+/// [`Heartbeat`]s of every process, for the supervisor and `monocatch ctl`.
+pub const HEARTBEATS: Topic<Heartbeat> = Topic::new(
+    "monocatch/heartbeats",
+    Qos {
+        history: 0,
+        subscriber_max_buffer: 256,
+        max_publishers: 32,
+        max_subscribers: 4,
     },
 );
 
