@@ -33,6 +33,8 @@ pub mod affinity;
 /// Configuration, with the paper's parameters as defaults.
 pub mod config;
 mod detector;
+/// From a bus frame to the detection published for it.
+pub mod frames;
 /// Borrowed grey images.
 pub mod image;
 mod kernel;
