@@ -22,10 +22,12 @@
 use core::fmt::Debug;
 use core::time::Duration;
 
+use iceoryx2::node::NodeView;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
+use iceoryx2::service::port_factory::PortFactory as _;
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 
@@ -136,6 +138,15 @@ impl Message for CellEvent {}
 impl Message for BallMeasurement {}
 impl Message for Heartbeat {}
 
+/// A process subscribed to a service ([`Bus::subscriber_processes`]).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SubscriberProcess {
+    /// The name its node was opened with ([`Bus::open`]'s `process`).
+    pub node_name: String,
+    /// Its process id.
+    pub pid: u32,
+}
+
 /// One process's connection to the bus.
 #[derive(Debug)]
 pub struct Bus {
@@ -182,6 +193,41 @@ impl Bus {
             node,
             removed_dead_nodes: cleanup.cleanups,
         })
+    }
+
+    /// The live processes subscribed to `topic`: each subscriber's node name and process id. This
+    /// is how a test proves which processes read a service (ground truth, say).
+    pub fn subscriber_processes<T: Message>(
+        &self,
+        topic: &Topic<T>,
+    ) -> Result<Vec<SubscriberProcess>, BusError> {
+        let mut node_ids = Vec::new();
+        self.topic_service(topic)?
+            .dynamic_config()
+            .list_subscribers(|details| {
+                node_ids.push(details.node_id);
+                CallbackProgression::Continue
+            });
+        let mut found = Vec::new();
+        Node::<ipc::Service>::list(self.node.config(), |state| {
+            if let NodeState::Alive(view) = state
+                && node_ids.contains(view.id())
+                && let Some(details) = view.details()
+            {
+                for _ in node_ids.iter().filter(|id| *id == view.id()) {
+                    found.push(SubscriberProcess {
+                        node_name: details.name().as_str().to_owned(),
+                        pid: details.process_id().value() as u32,
+                    });
+                }
+            }
+            CallbackProgression::Continue
+        })
+        .map_err(|e| BusError::Service {
+            service: topic.name,
+            reason: format!("listing the nodes: {e:?}"),
+        })?;
+        Ok(found)
     }
 
     /// How many dead nodes [`Bus::open`] cleaned up.
@@ -604,6 +650,23 @@ mod tests {
         };
         round_trip(&bus, &MEASUREMENTS, measurement);
         round_trip(&bus, &HEARTBEATS, Heartbeat::named("estimator", 42));
+    }
+
+    #[test]
+    fn the_processes_subscribed_to_a_service_are_listed_by_node_and_pid() {
+        let bus = bus("who-subscribes");
+        assert_eq!(bus.subscriber_processes(&TRUTH).unwrap(), Vec::new());
+        let _first = bus.subscriber::<CellTruth>(&TRUTH, 4).unwrap();
+        let _second = bus.subscriber::<CellTruth>(&TRUTH, 4).unwrap();
+        let _elsewhere = bus.subscriber::<CellEvent>(&CELL_EVENTS, 4).unwrap();
+        let me = SubscriberProcess {
+            node_name: "who-subscribes".to_owned(),
+            pid: std::process::id(),
+        };
+        assert_eq!(
+            bus.subscriber_processes(&TRUTH).unwrap(),
+            vec![me.clone(), me]
+        );
     }
 
     #[test]
