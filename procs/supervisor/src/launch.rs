@@ -17,6 +17,9 @@ use crate::policy::{Backoff, RestartConfig, RestartPolicy};
 /// The bus domain variable; the supervisor sets it for every child, so a launch file may not.
 pub const DOMAIN_VARIABLE: &str = "MONOCATCH_DOMAIN";
 
+/// The shortest heartbeat and ready time-outs allowed (ns): a few heartbeat periods.
+pub const MIN_HEARTBEAT_TIMEOUT_NANOS: u64 = 300_000_000;
+
 /// A checked launch file.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Launch {
@@ -47,12 +50,32 @@ pub struct ProcessSpec {
     pub restart: RestartConfig,
     /// Processes that must be ready before this one starts.
     pub after: Vec<String>,
-    /// Readiness: the process counts as up once it has stayed alive this long (ns).
+    /// When the process counts as up, and whether its heartbeats are watched.
+    pub ready: Readiness,
+    /// With [`Readiness::Settle`]: the process counts as up once it has stayed alive this long
+    /// (ns).
     pub settle_nanos: u64,
+    /// With [`Readiness::Heartbeat`]: the process is hung when no heartbeat came for this long
+    /// (ns).
+    pub heartbeat_timeout_nanos: u64,
+    /// With [`Readiness::Heartbeat`]: the process is hung when its first heartbeat has not come
+    /// this long after its start (ns).
+    pub ready_timeout_nanos: u64,
     /// Time between SIGTERM and SIGKILL when stopping it (ns).
     pub stop_grace_nanos: u64,
     /// Extra environment variables.
     pub env: BTreeMap<String, String>,
+}
+
+/// When a started process counts as up.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Readiness {
+    /// Once its bus node is alive and its first heartbeat is published; from then on its
+    /// heartbeats are watched and a process whose heartbeats stop is killed as hung.
+    Heartbeat,
+    /// Once it has stayed alive `settle_secs`: for programs that send no heartbeat.
+    Settle,
 }
 
 /// Loading or checking a launch file failed. Every variant names the file.
@@ -167,8 +190,14 @@ struct RawProcess {
     restart: RawRestart,
     #[serde(default)]
     after: Vec<String>,
+    #[serde(default = "default_ready")]
+    ready: Readiness,
     #[serde(default = "default_settle_secs")]
     settle_secs: f64,
+    #[serde(default = "default_heartbeat_timeout_secs")]
+    heartbeat_timeout_secs: f64,
+    #[serde(default = "default_ready_timeout_secs")]
+    ready_timeout_secs: f64,
     #[serde(default = "default_stop_grace_secs")]
     stop_grace_secs: f64,
     #[serde(default)]
@@ -203,8 +232,17 @@ impl Default for RawRestart {
 }
 
 // The defaults are documented in launch/default.toml.
+fn default_ready() -> Readiness {
+    Readiness::Settle
+}
 fn default_settle_secs() -> f64 {
     0.5
+}
+fn default_heartbeat_timeout_secs() -> f64 {
+    2.0
+}
+fn default_ready_timeout_secs() -> f64 {
+    10.0
 }
 fn default_stop_grace_secs() -> f64 {
     5.0
@@ -316,6 +354,24 @@ fn check_process(
         }
     };
     let settle_nanos = secs("settle_secs", raw.settle_secs)?;
+    let heartbeat_timeout_nanos = secs("heartbeat_timeout_secs", raw.heartbeat_timeout_secs)?;
+    let ready_timeout_nanos = secs("ready_timeout_secs", raw.ready_timeout_secs)?;
+    // A heartbeat comes about every 0.1 s; a timeout below that would kill healthy processes.
+    for (key, nanos) in [
+        ("heartbeat_timeout_secs", heartbeat_timeout_nanos),
+        ("ready_timeout_secs", ready_timeout_nanos),
+    ] {
+        if nanos < MIN_HEARTBEAT_TIMEOUT_NANOS {
+            return Err(invalid(
+                key,
+                format!(
+                    "is {} s, below {} s: heartbeats come about every 0.1 s",
+                    nanos as f64 / 1e9,
+                    MIN_HEARTBEAT_TIMEOUT_NANOS as f64 / 1e9
+                ),
+            ));
+        }
+    }
     let stop_grace_nanos = secs("stop_grace_secs", raw.stop_grace_secs)?;
     let initial_nanos = secs("restart.initial_delay_secs", raw.restart.initial_delay_secs)?;
     let max_nanos = secs("restart.max_delay_secs", raw.restart.max_delay_secs)?;
@@ -369,7 +425,10 @@ fn check_process(
             },
         },
         after: raw.after,
+        ready: raw.ready,
         settle_nanos,
+        heartbeat_timeout_nanos,
+        ready_timeout_nanos,
         stop_grace_nanos,
         env: raw.env,
         name: raw.name,

@@ -1,5 +1,6 @@
 //! `monocatch-supervisor LAUNCH_FILE`: runs the processes of a launch file until SIGINT/SIGTERM
-//! (then stops them in order) or until all have ended for good.
+//! or a `stop` on its control socket (then stops them in order), or until all have ended for
+//! good.
 
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -12,14 +13,16 @@ use anyhow::Context;
 use clap::Parser;
 use shared_types::clock::monotonic_nanos;
 use shared_types::services::DEFAULT_DOMAIN;
+use supervisor::control::default_socket_path;
 use supervisor::launch::Launch;
-use supervisor::supervisor::Supervisor;
+use supervisor::run::Runtime;
 
-/// How often exits are reaped and deadlines checked: fine enough for restart delays of a
-/// fraction of a second, coarse enough to cost nothing.
+/// How often exits are reaped, heartbeats and requests read, and deadlines checked: fine enough
+/// for restart delays of a fraction of a second and heartbeats every 0.1 s, coarse enough to cost
+/// nothing.
 const TICK: Duration = Duration::from_millis(20);
 
-/// Starts, restarts and stops the processes of a monocatch cell.
+/// Starts, watches, restarts and stops the processes of a monocatch cell.
 #[derive(Debug, Parser)]
 #[command(name = "monocatch-supervisor", version)]
 struct Args {
@@ -29,6 +32,10 @@ struct Args {
     /// Bus domain, passed to every process as MONOCATCH_DOMAIN.
     #[arg(long, env = "MONOCATCH_DOMAIN", default_value = DEFAULT_DOMAIN)]
     domain: String,
+    /// Control socket for `monocatch ctl` (default: monocatch-DOMAIN.sock in $XDG_RUNTIME_DIR,
+    /// or in the temporary directory).
+    #[arg(long, env = "MONOCATCH_CTL_SOCKET")]
+    socket: Option<PathBuf>,
 }
 
 fn main() -> anyhow::Result<ExitCode> {
@@ -49,21 +56,28 @@ fn main() -> anyhow::Result<ExitCode> {
             .context("installing signal handlers")?;
     }
 
+    let socket = args
+        .socket
+        .unwrap_or_else(|| default_socket_path(&args.domain));
+    let processes = launch.processes.len();
+    let mut runtime = Runtime::open(launch, &args.domain, &socket)?;
     tracing::info!(
         launch_file = %args.launch_file.display(), domain = %args.domain,
-        processes = launch.processes.len(), "supervising"
+        socket = %socket.display(), processes, "supervising"
     );
-    let mut supervisor = Supervisor::new(launch, &args.domain);
-    while !supervisor.is_finished() {
+    loop {
         let now_nanos = monotonic_nanos();
         if stop.load(Ordering::Relaxed) {
-            supervisor.request_stop(now_nanos);
+            runtime.request_stop(now_nanos);
         }
-        supervisor.step(now_nanos);
+        runtime.tick(now_nanos);
+        if runtime.is_finished() {
+            break;
+        }
         std::thread::sleep(TICK);
     }
     tracing::info!("every process has ended");
-    Ok(if supervisor.succeeded() {
+    Ok(if runtime.succeeded() {
         ExitCode::SUCCESS
     } else {
         ExitCode::FAILURE

@@ -4,7 +4,7 @@
 use std::os::unix::fs::PermissionsExt;
 use std::path::{Path, PathBuf};
 
-use supervisor::launch::{Launch, LaunchError};
+use supervisor::launch::{Launch, LaunchError, Readiness};
 use supervisor::policy::RestartPolicy;
 
 const FILE: &str = "cell.toml";
@@ -58,6 +58,9 @@ fn a_minimal_process_gets_the_documented_defaults_and_resolves_next_to_the_super
     assert_eq!(a.restart.backoff.factor, 2.0);
     assert_eq!(a.restart.backoff.max_nanos, 30_000_000_000);
     assert_eq!(a.settle_nanos, 500_000_000);
+    assert_eq!(a.ready, Readiness::Settle);
+    assert_eq!(a.heartbeat_timeout_nanos, 2_000_000_000);
+    assert_eq!(a.ready_timeout_nanos, 10_000_000_000);
     assert_eq!(a.stop_grace_nanos, 5_000_000_000);
     assert_eq!((a.nice, a.fifo_priority), (None, None));
     assert!(a.cpus.is_empty() && a.args.is_empty() && a.env.is_empty());
@@ -75,6 +78,43 @@ fn the_default_launch_file_of_the_repository_is_valid() {
 }
 
 #[test]
+fn the_cell_launch_file_runs_the_whole_simulated_cell_with_the_controller_stopped_first() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("launch/cell.toml");
+    let dir = binary_dir("cell-file");
+    for binary in [
+        "monocatch-world",
+        "monocatch-grabber",
+        "monocatch-detector",
+        "monocatch-estimator",
+        "monocatch-controller",
+    ] {
+        std::fs::copy(dir.join("tool"), dir.join(binary)).expect("copy");
+    }
+    let launch = Launch::load(&path, &dir).expect("the cell launch file is valid");
+    assert_eq!(
+        names(&launch),
+        ["world", "grabber", "detector", "estimator", "controller"]
+    );
+    let process = |name: &str| {
+        launch
+            .processes
+            .iter()
+            .find(|p| p.name == name)
+            .expect("in the file")
+    };
+    assert_eq!(process("world").args, ["--controller", "127.0.0.1:11000"]);
+    assert_eq!(process("grabber").args, ["--source", "sim"]);
+    assert_eq!(process("detector").cpus, [1]);
+    assert_eq!(process("estimator").args, ["--impl", "paper"]);
+    assert_eq!(process("estimator").ready, Readiness::Heartbeat);
+    assert_eq!(process("controller").args, ["--listen", "127.0.0.1:11000"]);
+    assert!(process("controller").fifo_priority.is_some());
+    let first_stopped = &launch.processes[launch.stop_order[0]];
+    assert_eq!(first_stopped.name, "controller");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn every_key_is_read() {
     let launch = parse(
         "all-keys",
@@ -87,7 +127,10 @@ fn every_key_is_read() {
         cpus = [0, 1]
         nice = 3
         fifo_priority = 10
+        ready = "heartbeat"
         settle_secs = 1.5
+        heartbeat_timeout_secs = 0.75
+        ready_timeout_secs = 4.0
         stop_grace_secs = 0.25
         env = { LEVEL = "debug" }
         restart = { policy = "always", limit = 2, initial_delay_secs = 0.1, factor = 3.0, max_delay_secs = 1.0 }
@@ -105,6 +148,11 @@ fn every_key_is_read() {
     assert_eq!(
         (a.settle_nanos, a.stop_grace_nanos),
         (1_500_000_000, 250_000_000)
+    );
+    assert_eq!(a.ready, Readiness::Heartbeat);
+    assert_eq!(
+        (a.heartbeat_timeout_nanos, a.ready_timeout_nanos),
+        (750_000_000, 4_000_000_000)
     );
     assert_eq!(a.env["LEVEL"], "debug");
     assert_eq!(a.restart.policy, RestartPolicy::Always);
@@ -147,6 +195,15 @@ fn an_unknown_restart_policy_is_refused_by_name() {
         "[[process]]\nname = \"a\"\nbinary = \"tool\"\nrestart = { policy = \"sometimes\" }\n",
     );
     assert!(message.contains("sometimes"), "{message}");
+}
+
+#[test]
+fn an_unknown_readiness_is_refused_by_name() {
+    let (_, message) = error(
+        "readiness",
+        "[[process]]\nname = \"a\"\nbinary = \"tool\"\nready = \"soon\"\n",
+    );
+    assert!(message.contains("soon"), "{message}");
 }
 
 #[test]
@@ -251,6 +308,16 @@ fn values_out_of_range_are_refused_by_key() {
         ("cpu-huge", "cpus = [100000]", "cpus"),
         ("settle", "settle_secs = -1.0", "settle_secs"),
         ("grace", "stop_grace_secs = nan", "stop_grace_secs"),
+        (
+            "heartbeat-timeout",
+            "heartbeat_timeout_secs = 0.1",
+            "heartbeat_timeout_secs",
+        ),
+        (
+            "ready-timeout",
+            "ready_timeout_secs = inf",
+            "ready_timeout_secs",
+        ),
         ("factor", "restart = { factor = 0.5 }", "restart.factor"),
         (
             "max-below-initial",

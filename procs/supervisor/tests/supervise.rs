@@ -6,8 +6,9 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use shared_types::clock::monotonic_nanos;
+use supervisor::control::{Response, Ticket};
 use supervisor::launch::Launch;
-use supervisor::supervisor::Supervisor;
+use supervisor::supervisor::{RestartError, Supervisor, SwapError};
 
 /// Generous: outcomes are asserted, not timings, on a loaded machine.
 const TIMEOUT: Duration = Duration::from_secs(60);
@@ -51,7 +52,7 @@ fn shell(name: &str, script: &str, extra: &str) -> String {
 
 fn supervisor(text: &str, domain: &str) -> Supervisor {
     let launch = Launch::parse(text, Path::new("test.toml"), Path::new("/")).expect("valid");
-    Supervisor::new(launch, domain)
+    Supervisor::new(launch, domain).expect("a valid domain")
 }
 
 fn step_until(supervisor: &mut Supervisor, what: &str, mut done: impl FnMut(&Supervisor) -> bool) {
@@ -60,6 +61,25 @@ fn step_until(supervisor: &mut Supervisor, what: &str, mut done: impl FnMut(&Sup
         supervisor.step(monotonic_nanos());
         if done(supervisor) {
             return;
+        }
+        assert!(Instant::now() < deadline, "timed out waiting until {what}");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// Steps until `done`, collecting the answers to operator requests on the way.
+fn step_collecting(
+    supervisor: &mut Supervisor,
+    what: &str,
+    mut done: impl FnMut(&Supervisor, &[(Ticket, Response)]) -> bool,
+) -> Vec<(Ticket, Response)> {
+    let deadline = Instant::now() + TIMEOUT;
+    let mut answers = Vec::new();
+    loop {
+        supervisor.step(monotonic_nanos());
+        answers.extend(supervisor.take_answers());
+        if done(supervisor, &answers) {
+            return answers;
         }
         assert!(Instant::now() < deadline, "timed out waiting until {what}");
         std::thread::sleep(Duration::from_millis(10));
@@ -210,5 +230,67 @@ fn a_process_that_fails_for_good_before_it_is_ready_aborts_the_launch() {
     assert!(
         scratch.lines().is_empty(),
         "a process after the failed one started"
+    );
+}
+
+#[test]
+fn an_operator_restart_starts_a_process_that_is_down_and_is_answered_once_it_is_ready() {
+    let scratch = Scratch::new("operator-restart");
+    let script = format!("echo run >> {}; exec sleep 60", scratch.log().display());
+    let text = shell(
+        "once",
+        &script,
+        "settle_secs = 0.0\nrestart = { policy = \"never\" }",
+    );
+    let mut sut = supervisor(&text, "mct-supervise-operator-restart");
+    step_until(&mut sut, "it runs", |s| s.pids().len() == 1);
+    let first = sut.pids()[0].1;
+    step_until(&mut sut, "it logged its run", |_| {
+        scratch.lines().len() == 1
+    });
+    nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(first as i32),
+        nix::sys::signal::Signal::SIGKILL,
+    )
+    .expect("kill");
+    step_until(&mut sut, "it is down", |s| s.status()[0].state == "down");
+    let swap = sut.swap("once", "other", 7, monotonic_nanos());
+    assert!(
+        matches!(swap, Err(SwapError::NotRunning { .. })),
+        "{swap:?}"
+    );
+    sut.restart("once", 8, monotonic_nanos())
+        .expect("a down process can be restarted");
+    let answers = step_collecting(&mut sut, "the restart is answered", |_, answers| {
+        !answers.is_empty()
+    });
+    let [(8, Response::Done { message })] = answers.as_slice() else {
+        panic!("{answers:?}");
+    };
+    let second = sut.pids()[0].1;
+    assert!(message.contains(&second.to_string()), "{message}");
+    assert_ne!(second, first);
+    step_until(&mut sut, "it ran again", |_| scratch.lines().len() == 2);
+    assert_eq!(sut.status()[0].restarts, 1);
+}
+
+#[test]
+fn requests_during_the_orderly_stop_are_refused_and_a_stop_request_is_answered_at_the_end() {
+    let text = shell("sleeper", "exec sleep 60", "settle_secs = 0.0");
+    let mut sut = supervisor(&text, "mct-supervise-stop-requests");
+    step_until(&mut sut, "it runs", |s| s.pids().len() == 1);
+    sut.request_stop_for(3, monotonic_nanos());
+    assert!(matches!(
+        sut.restart("sleeper", 4, monotonic_nanos()),
+        Err(RestartError::Stopping)
+    ));
+    assert!(matches!(
+        sut.swap("sleeper", "other", 5, monotonic_nanos()),
+        Err(SwapError::Stopping)
+    ));
+    let answers = step_collecting(&mut sut, "all have stopped", |s, _| s.is_finished());
+    assert!(
+        matches!(answers.as_slice(), [(3, Response::Done { .. })]),
+        "{answers:?}"
     );
 }
