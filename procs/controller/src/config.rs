@@ -16,6 +16,11 @@ pub struct ControllerConfig {
     pub translation_gain_per_s: [f64; 3],
     /// Bound on the norm of the feedback term `K_p·e_p` of eq. 20 (m/s).
     pub max_position_correction_mps: f64,
+    /// Deceleration `a_c` (m/s²) the feedback term of eq. 20 may count on: its norm is also
+    /// bounded by `√(2·a_c·‖e_p‖)`, the speed from which the camera can still stop on its path.
+    /// Without it the 500/s gain meets the joints' acceleration limits as a bang-bang loop and
+    /// overshoots.
+    pub max_correction_acceleration_mps2: f64,
     /// `k_o` of eq. 23 (1/s). Paper: 200.
     pub rotation_gain_per_s: f64,
     /// `e_b1` of eq. 22 (px). Paper: 10.
@@ -26,6 +31,10 @@ pub struct ControllerConfig {
     pub gain_growth_rate: f64,
     /// Cap on `K_so` (1/s): 450, so that `K·Δt < 1` at 2 ms.
     pub max_rotation_gain_per_s: f64,
+    /// Angular deceleration `α` (rad/s²) the corrective term of eq. 21 may count on (see
+    /// `servo::RotationGains`): a wrist at its acceleration limit then settles on the ball
+    /// instead of swinging across it.
+    pub max_correction_angular_acceleration_rad_per_s2: f64,
     /// Largest camera angular velocity the servo asks for (rad/s): `k_o = 200/s` would ask for
     /// tens of rad/s on a large image error, which no wrist reaches within a few cycles.
     pub max_angular_velocity_rad_per_s: f64,
@@ -33,13 +42,23 @@ pub struct ControllerConfig {
     pub alignment_gain_per_s: f64,
     /// `K_r` of eq. 24, applied to the gradient of the joint-limit distance.
     pub null_space_gain: f64,
-    /// Damping λ of the pseudo-inverse of eq. 24.
+    /// Damping λ₀ of the pseudo-inverse of eq. 24.
     pub pseudo_inverse_damping: f64,
+    /// Extra damping λ_max at a singularity (see the `saturation` module).
+    pub singular_damping: f64,
+    /// Smallest singular value ε of the task Jacobian below which the extra damping starts.
+    pub singular_region: f64,
+    /// Weight ρ (m) of the camera's angular velocity against its linear velocity when not all of
+    /// the twist is reachable within the joint limits (see the `saturation` module).
+    pub rotation_task_weight_m: f64,
     /// Weight of track motion in the pseudo-inverse (above 1: the slow track moves less).
     pub track_weight: f64,
     /// `a_max` of V-E (m/s²): norm of the camera acceleration the replanner may ask for.
     pub max_cartesian_acceleration_mps2: f64,
-    /// `v_max` of V-E (m/s): norm of the camera velocity the replanner may ask for.
+    /// `v_max` of V-E (m/s): norm of the camera velocity the replanner may ask for, and so the
+    /// reduced catch velocity `v̄×`. 0.5 m/s: with 1.5 m/s the last cubic of a catch near the
+    /// edge of the workspace swings out towards the stretched elbow to come back at speed, which
+    /// the arm's accelerations cannot follow (a 3 cm miss in the closed loop, 7 mm at 0.5).
     pub max_cartesian_velocity_mps: f64,
     /// Length of the initial baseline (V-A), m. Paper: 0.5.
     pub baseline_length_m: f64,
@@ -78,6 +97,10 @@ pub struct ControllerConfig {
     /// Height of the camera's origin above the floor when waiting for a rolling ball (m): the
     /// safety height of V-D, with the open fingers reaching down to the floor line.
     pub rolling_camera_height_m: f64,
+    /// How long the arm rests at the end of a throw before it returns to the ready pose (s).
+    pub return_after_secs: f64,
+    /// The ready pose between throws (rad, track m); `None`: the joints of the first cycle.
+    pub ready_joints: Option<[f64; 7]>,
     /// The ballistic model used to predict the ball (eq. 12–13).
     pub flight: FlightConfig,
 }
@@ -88,18 +111,23 @@ impl Default for ControllerConfig {
             cycle_secs: 0.002,
             translation_gain_per_s: [500.0; 3],
             max_position_correction_mps: 1.0,
+            max_correction_acceleration_mps2: 6.0,
             rotation_gain_per_s: 200.0,
             dead_zone_px: 10.0,
             gain_growth_threshold_px: 100.0,
             gain_growth_rate: 0.4,
             max_rotation_gain_per_s: 450.0,
+            max_correction_angular_acceleration_rad_per_s2: 10.0,
             max_angular_velocity_rad_per_s: 4.0,
             alignment_gain_per_s: 20.0,
             null_space_gain: 50.0,
             pseudo_inverse_damping: 1e-3,
+            singular_damping: 0.08,
+            singular_region: 0.1,
+            rotation_task_weight_m: 0.3,
             track_weight: 4.0,
             max_cartesian_acceleration_mps2: 25.0,
-            max_cartesian_velocity_mps: 1.5,
+            max_cartesian_velocity_mps: 0.5,
             baseline_length_m: 0.5,
             baseline_duration_secs: 0.5,
             baseline_preferred_direction: [0.0, 1.0, 0.0],
@@ -116,6 +144,8 @@ impl Default for ControllerConfig {
             follow_through_max_distance_m: 0.3,
             floor_height_m: 0.0,
             rolling_camera_height_m: 0.12,
+            return_after_secs: 0.5,
+            ready_joints: None,
             flight: FlightConfig::default(),
         }
     }
@@ -187,6 +217,16 @@ impl ControllerConfig {
                 self.max_angular_velocity_rad_per_s,
             ),
             ("pseudo_inverse_damping", self.pseudo_inverse_damping),
+            ("singular_region", self.singular_region),
+            ("rotation_task_weight_m", self.rotation_task_weight_m),
+            (
+                "max_correction_acceleration_mps2",
+                self.max_correction_acceleration_mps2,
+            ),
+            (
+                "max_correction_angular_acceleration_rad_per_s2",
+                self.max_correction_angular_acceleration_rad_per_s2,
+            ),
             ("track_weight", self.track_weight),
             (
                 "max_cartesian_acceleration_mps2",
@@ -213,10 +253,12 @@ impl ControllerConfig {
         ];
         let non_negative = [
             ("null_space_gain", self.null_space_gain),
+            ("singular_damping", self.singular_damping),
             ("baseline_length_m", self.baseline_length_m),
             ("gripper_closing_secs", self.gripper_closing_secs),
             ("grasp_offset_m", self.grasp_offset_m),
             ("rolling_camera_height_m", self.rolling_camera_height_m),
+            ("return_after_secs", self.return_after_secs),
         ];
         let finite = [
             (
@@ -251,6 +293,15 @@ impl ControllerConfig {
                     value: *value,
                 });
             }
+        }
+        if let Some(value) = self
+            .ready_joints
+            .and_then(|ready| ready.into_iter().find(|v| !v.is_finite()))
+        {
+            return Err(ControllerConfigError::NotFinite {
+                field: "ready_joints",
+                value,
+            });
         }
         if !self.floor_height_m.is_finite() {
             return Err(ControllerConfigError::NotFinite {
@@ -303,6 +354,13 @@ mod tests {
             order,
             ControllerConfigError::ThresholdsOutOfOrder { .. }
         ));
+        let ready =
+            ControllerConfig::from_toml_str("ready_joints = [0.0, nan, 0.0, 0.0, 0.0, 0.0, 0.0]")
+                .unwrap_err();
+        assert!(ready.to_string().contains("ready_joints"), "{ready}");
+        let braking =
+            ControllerConfig::from_toml_str("max_correction_acceleration_mps2 = 0.0").unwrap_err();
+        assert!(braking.to_string().contains("max_correction"), "{braking}");
         let partial = ControllerConfig::from_toml_str("rotation_gain_per_s = 150.0").unwrap();
         assert_eq!(partial.rotation_gain_per_s, 150.0);
         assert_eq!(partial.dead_zone_px, 10.0);

@@ -8,6 +8,15 @@
 //! Tracking, a lost ball or stopped estimates lead to [`Phase::Stopping`]: the desired joint
 //! velocity becomes zero and the limiter brings the arm to rest within its acceleration limits.
 //!
+//! **A sequence of throws.** Once `Done`, or stopped for any reason but a requested one, the arm
+//! rests for `return_after_secs` (holding a caught ball), then [`Phase::Returning`] brings it back
+//! in joint space to the ready pose (the joints of the first cycle, or `ready_joints`) within its
+//! limits, the gripper open, and the controller is `Idle` again. A new throw starts on a
+//! detection in `Idle` only when the ball was **gone** before it — no detection for
+//! `ball_lost_secs` — so a ball still in view (held, dropped at the feet of the robot) does not
+//! start one; and an estimate whose `t₀` is that of a finished throw (the bus keeps the last
+//! estimate) is never applied to the next one.
+//!
 //! **Feedback.** `e_p` of eq. 20 is computed on the direct kinematics of the *commanded* joint
 //! positions, the reference the C4G's own servo tracks in mode 4. Closing `K_p = 500/s` at 2 ms
 //! around the measured positions would put the C4G's servo lag inside a loop with `K_p·Δt = 1`.
@@ -19,12 +28,17 @@
 //! `max_angular_velocity_rad_per_s`. Without them a lag of the arm behind its path (an axis at
 //! its limit) asks for tens of m/s, and scaling that into the joint limits also scales away the
 //! rotation that keeps the ball in view; in the closed-loop test the ball then leaves the image
-//! during the baseline.
+//! during the baseline. Both are also bounded by the speed from which they can still be braked
+//! (`√(2·a·‖e‖)`, `max_correction_acceleration_mps2` and the rotation's `α`), so that the
+//! high gains meet the joints' acceleration limits without overshooting; and the joint
+//! velocities come from eq. 24 solved within each cycle's limits (`saturation`), so one axis at
+//! its limit does not stop the camera.
 
 use crate::ball::{BallOrigin, BallPredictor, PredictedBall};
 use crate::config::{ControllerConfig, ControllerConfigError};
 use crate::limits::{CommandLimiter, JointCommand};
 use crate::reference::{Baseline, FollowThrough, Reference};
+use crate::saturation::{ResolutionTuning, resolve_within};
 use crate::servo::{
     BallRelativeMotion, RotationGains, align_optical_axis, rotation_velocity, translation_velocity,
 };
@@ -32,7 +46,7 @@ use crate::spline::{CartesianLimits, ReplannedPath};
 use nalgebra::{Matrix3, Point2, Vector2, Vector3, Vector6};
 use shared_types::camera::CameraIntrinsics;
 use shared_types::flight::BallisticModel;
-use shared_types::kinematics::{JointVector, SmartSixOnTrack, TwistResolution};
+use shared_types::kinematics::{JointVector, SmartSixOnTrack};
 use shared_types::messages::{BallEstimate, Detection, GripperAction, MotionClass};
 
 /// The joints as the C4G measured them this cycle.
@@ -76,6 +90,8 @@ pub enum Phase {
     Done,
     /// Decelerating to rest.
     Stopping(StopReason),
+    /// Back to the ready pose after a throw.
+    Returning,
 }
 
 /// The output of one cycle.
@@ -110,8 +126,10 @@ struct Throw {
     last_estimate_key: Option<(u64, u64, u32)>,
     last_estimate_secs: Option<f64>,
     catch: Option<CatchPlan>,
-    /// Optical axis to hold for a rolling ball (world, unit).
-    rolling_axis: Option<Vector3<f64>>,
+    /// `t₀` of the estimates of this throw (CLOCK_MONOTONIC ns).
+    t0_nanos: Option<u64>,
+    /// Since when the arm has rested at the end of the throw (s).
+    at_rest_since_secs: Option<f64>,
 }
 
 /// The catching controller (paper VI and VII).
@@ -122,7 +140,7 @@ pub struct Controller {
     camera: CameraIntrinsics,
     limiter: CommandLimiter,
     predictor: BallPredictor,
-    resolution: TwistResolution,
+    resolution: ResolutionTuning,
     gains: RotationGains,
     epoch_nanos: Option<u64>,
     command: Option<JointCommand>,
@@ -130,7 +148,21 @@ pub struct Controller {
     phase: Phase,
     gripper: GripperAction,
     throw: Throw,
+    /// The pose to return to between throws.
+    ready: JointVector,
+    /// The latest time any detection saw the ball (s), across throws.
+    ball_seen_secs: Option<f64>,
+    /// `t₀` of the estimates of the last finished throw.
+    finished_t0_nanos: Option<u64>,
 }
+
+/// Joint-space speed gain of the return to the ready pose (1/s).
+const RETURN_GAIN_PER_S: f64 = 5.0;
+/// Fraction of each axis' acceleration limit the return plans with, so its braking stays
+/// inside the limiter's.
+const RETURN_ACCELERATION_SHARE: f64 = 0.5;
+/// Distance to the ready pose (rad, track m) and speed below which the return is complete.
+const READY_TOLERANCE: f64 = 1e-3;
 
 /// Why a [`Controller`] could not be built.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -164,9 +196,12 @@ impl Controller {
         Ok(Self {
             limiter: CommandLimiter::new(&robot, config.cycle_secs),
             predictor: BallPredictor::new(model),
-            resolution: TwistResolution {
+            resolution: ResolutionTuning {
                 damping: config.pseudo_inverse_damping,
+                singular_damping: config.singular_damping,
+                singular_region: config.singular_region,
                 track_weight: config.track_weight,
+                rotation_weight_m: config.rotation_task_weight_m,
             },
             gains: RotationGains {
                 k_o_per_s: config.rotation_gain_per_s,
@@ -174,6 +209,8 @@ impl Controller {
                 e_b2_px: config.gain_growth_threshold_px,
                 beta_o: config.gain_growth_rate,
                 max_gain_per_s: config.max_rotation_gain_per_s,
+                max_correction_acceleration_rad_per_s2: config
+                    .max_correction_angular_acceleration_rad_per_s2,
             },
             config,
             robot,
@@ -184,6 +221,9 @@ impl Controller {
             phase: Phase::Idle,
             gripper: GripperAction::Open,
             throw: Throw::default(),
+            ready: JointVector::zeros(),
+            ball_seen_secs: None,
+            finished_t0_nanos: None,
         })
     }
 
@@ -207,9 +247,17 @@ impl Controller {
         self.phase = Phase::Stopping(StopReason::Requested);
     }
 
-    /// Forgets the throw and waits, holding still, for the next one. Meant for when the arm is
-    /// at rest (`Done` or `Stopping`); the command continues from the last one.
+    /// The pose the arm returns to between throws.
+    pub fn ready_pose(&self) -> &JointVector {
+        &self.ready
+    }
+
+    /// Forgets the throw and waits, holding still where it is, for the next one. Meant for when
+    /// the arm is at rest; the command continues from the last one.
     pub fn reset_for_next_throw(&mut self) {
+        if self.throw.t0_nanos.is_some() {
+            self.finished_t0_nanos = self.throw.t0_nanos;
+        }
         self.throw = Throw::default();
         self.phase = Phase::Idle;
         self.gripper = GripperAction::Open;
@@ -247,6 +295,17 @@ impl Controller {
         }
     }
 
+    /// Joint velocities towards the ready pose: per axis `min(k·|e|, √(2·a·|e|))` towards it,
+    /// the speed from which it can still stop there at a share of its acceleration limit.
+    fn return_velocities(&self, positions: &JointVector) -> JointVector {
+        let acceleration = self.robot.acceleration_max();
+        JointVector::from_fn(|i, _| {
+            let error = self.ready[i] - positions[i];
+            let braking = (2.0 * RETURN_ACCELERATION_SHARE * acceleration[i] * error.abs()).sqrt();
+            error.signum() * (RETURN_GAIN_PER_S * error.abs()).min(braking)
+        })
+    }
+
     /// Seconds since the first cycle of a CLOCK_MONOTONIC stamp (negative before it).
     fn secs(&self, stamp_nanos: u64) -> f64 {
         let epoch = self.epoch_nanos.unwrap_or(stamp_nanos);
@@ -280,59 +339,106 @@ impl Controller {
         self.advance_phase(t);
 
         // At rest in Idle and Done, decelerating in Stopping: no servo, no null-space motion.
-        let desired_velocities =
-            if matches!(self.phase, Phase::Idle | Phase::Done | Phase::Stopping(_)) {
-                JointVector::zeros()
+        let desired = if matches!(
+            self.phase,
+            Phase::Idle | Phase::Done | Phase::Stopping(_) | Phase::Returning
+        ) {
+            None
+        } else {
+            let desired = self.reference.state_at(t);
+            // Eq. 20, with the feedback term K_p·e_p bounded in norm: after the arm has lagged
+            // its path (an axis at its limit), 500/s times the lag would ask for tens of m/s,
+            // and scaling that into the joint limits would also stop the rotation that keeps
+            // the ball in view.
+            let feedforward = desired.velocity;
+            let corrected = translation_velocity(
+                &feedforward,
+                &desired.position,
+                &camera_position,
+                &Vector3::from(self.config.translation_gain_per_s),
+            );
+            let correction = corrected - feedforward;
+            let bound = self.config.max_position_correction_mps.min(
+                (2.0 * self.config.max_correction_acceleration_mps2
+                    * (desired.position - camera_position).norm())
+                .sqrt(),
+            );
+            let linear = if correction.norm() > bound {
+                feedforward + correction * (bound / correction.norm())
             } else {
-                let desired = self.reference.state_at(t);
-                // Eq. 20, with the feedback term K_p·e_p bounded in norm: after the arm has lagged
-                // its path (an axis at its limit), 500/s times the lag would ask for tens of m/s,
-                // and scaling that into the joint limits would also stop the rotation that keeps
-                // the ball in view.
-                let feedforward = desired.velocity;
-                let corrected = translation_velocity(
-                    &feedforward,
-                    &desired.position,
-                    &camera_position,
-                    &Vector3::from(self.config.translation_gain_per_s),
-                );
-                let correction = corrected - feedforward;
-                let bound = self.config.max_position_correction_mps;
-                let linear = if correction.norm() > bound {
-                    feedforward + correction * (bound / correction.norm())
-                } else {
-                    corrected
-                };
-                let angular = self.angular_velocity(t, &linear, &camera_position, &rotation);
-                let angular_cap = self.config.max_angular_velocity_rad_per_s;
-                let angular = if angular.norm() > angular_cap {
-                    angular * (angular_cap / angular.norm())
-                } else {
-                    angular
-                };
-                let secondary = self
-                    .robot
-                    .joint_limit_distance_gradient(&previous.positions)
-                    * self.config.null_space_gain;
-                let twist = Vector6::new(
-                    linear.x, linear.y, linear.z, angular.x, angular.y, angular.z,
-                );
-                self.robot
-                    .joint_velocities_for_camera_twist(
-                        &previous.positions,
-                        &twist,
-                        &secondary,
-                        &self.resolution,
-                    )
-                    .unwrap_or_else(|_| JointVector::zeros())
+                corrected
             };
-        let joints = self.limiter.limit(&previous, &desired_velocities);
+            let angular = self.angular_velocity(t, &linear, &camera_position, &rotation);
+            let angular_cap = self.config.max_angular_velocity_rad_per_s;
+            let angular = if angular.norm() > angular_cap {
+                angular * (angular_cap / angular.norm())
+            } else {
+                angular
+            };
+            let secondary = self
+                .robot
+                .joint_limit_distance_gradient(&previous.positions)
+                * self.config.null_space_gain;
+            let twist = Vector6::new(
+                linear.x, linear.y, linear.z, angular.x, angular.y, angular.z,
+            );
+            Some((twist, secondary))
+        };
+        let joints = match desired {
+            None if self.phase == Phase::Returning => {
+                let towards = self.return_velocities(&previous.positions);
+                self.limiter.limit(&previous, &towards)
+            }
+            None => self.limiter.limit(&previous, &JointVector::zeros()),
+            Some((twist, secondary)) => {
+                // Eq. 24 solved within this cycle's joint windows (see `saturation`).
+                let window = self.limiter.window(&previous);
+                let jacobian = self.robot.camera_jacobian(&previous.positions);
+                let resolved =
+                    resolve_within(&jacobian, &twist, &secondary, &window, &self.resolution);
+                self.limiter
+                    .command_within(&previous, &window, &resolved.velocities)
+            }
+        };
         self.command = Some(joints);
+        self.advance_between_throws(t, &joints);
         Command {
             joints,
             gripper: self.gripper,
             phase: self.phase,
             desired_camera_position: self.reference.state_at(t).position,
+        }
+    }
+
+    /// After a throw: rest, return to the ready pose, be ready for the next (module docs).
+    fn advance_between_throws(&mut self, t: f64, joints: &JointCommand) {
+        let resting = joints.velocities.amax() < READY_TOLERANCE;
+        match self.phase {
+            Phase::Done
+            | Phase::Stopping(StopReason::BallLost)
+            | Phase::Stopping(StopReason::EstimatesStopped)
+            | Phase::Stopping(StopReason::NoFirstEstimate)
+            | Phase::Stopping(StopReason::NoCatchPoint) => {
+                if !resting {
+                    self.throw.at_rest_since_secs = None;
+                    return;
+                }
+                let since = *self.throw.at_rest_since_secs.get_or_insert(t);
+                if t - since >= self.config.return_after_secs {
+                    self.phase = Phase::Returning;
+                    self.gripper = GripperAction::Open;
+                }
+            }
+            Phase::Returning => {
+                // Within the tolerance the return's speed is at most k·tolerance, which the
+                // limiter takes away within a cycle or two once Idle holds still.
+                let there = (self.ready - joints.positions).amax() < READY_TOLERANCE;
+                let slow = joints.velocities.amax() <= RETURN_GAIN_PER_S * READY_TOLERANCE;
+                if there && slow {
+                    self.reset_for_next_throw();
+                }
+            }
+            _ => {}
         }
     }
 
@@ -347,6 +453,10 @@ impl Controller {
         let command = JointCommand {
             positions,
             velocities: JointVector::zeros(),
+        };
+        self.ready = match self.config.ready_joints {
+            Some(ready) => self.robot.clamp_positions(&JointVector::from(ready)),
+            None => positions,
         };
         let camera = self.robot.world_from_camera(&positions).translation.vector;
         self.reference = Reference::Hold(camera);
@@ -374,7 +484,12 @@ impl Controller {
         self.throw.last_s = self
             .camera
             .normalise(Point2::new(circle.centre_x_px, circle.centre_y_px));
-        if self.throw.first_detection_secs.is_none() && self.phase == Phase::Idle {
+        // A throw starts when the ball appears, not while one stays in view (module docs).
+        let was_gone = self
+            .ball_seen_secs
+            .is_none_or(|seen| seen_secs - seen > self.config.ball_lost_secs);
+        self.ball_seen_secs = Some(seen_secs);
+        if self.throw.first_detection_secs.is_none() && self.phase == Phase::Idle && was_gone {
             self.throw.first_detection_secs = Some(seen_secs);
             let prior_velocity = Vector3::from(self.config.prior_ball_velocity_mps);
             self.predictor.set_origin(BallOrigin {
@@ -402,9 +517,11 @@ impl Controller {
         let key = (estimate.sequence, estimate.t0_nanos, estimate.flags);
         if self.throw.last_estimate_key == Some(key)
             || !matches!(self.phase, Phase::Baseline | Phase::Tracking)
+            || self.finished_t0_nanos == Some(estimate.t0_nanos)
         {
             return;
         }
+        self.throw.t0_nanos = Some(estimate.t0_nanos);
         self.throw.last_estimate_key = Some(key);
         self.throw.last_estimate_secs = Some(t);
         let rolling = MotionClass::try_from(estimate.motion_class) == Ok(MotionClass::Rolling);
@@ -463,7 +580,6 @@ impl Controller {
                 }
             }
         }
-        self.throw.rolling_axis = rolling.then_some(optical_axis);
         if estimate.is_final() {
             if let Reference::Replanned(path) = self.reference {
                 self.throw.catch = Some(CatchPlan {
@@ -530,7 +646,7 @@ impl Controller {
                     self.phase = Phase::Done;
                 }
             }
-            Phase::Idle | Phase::Done | Phase::Stopping(_) => {}
+            Phase::Idle | Phase::Done | Phase::Stopping(_) | Phase::Returning => {}
         }
     }
 
@@ -549,15 +665,15 @@ impl Controller {
                 None => Vector3::zeros(),
             },
             Phase::Baseline | Phase::Tracking => {
-                if let Some(axis) = self.throw.rolling_axis {
-                    return align_optical_axis(rotation, &axis, gain);
-                }
+                // A rolling ball too is kept in view until the final estimate: levelled high
+                // above the floor, the camera's narrow field would lose it (V-D levels the camera
+                // for the catch, in `Catching`).
                 let Some(ball) = self.predictor.predict(t) else {
                     return Vector3::zeros();
                 };
                 rotation * self.servo_rotation(t, &ball, linear_in_world, camera_position, rotation)
             }
-            Phase::Idle | Phase::Done | Phase::Stopping(_) => Vector3::zeros(),
+            Phase::Idle | Phase::Done | Phase::Stopping(_) | Phase::Returning => Vector3::zeros(),
         }
     }
 

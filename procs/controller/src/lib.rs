@@ -14,6 +14,8 @@
 //! - [`ball`]: the ball predicted by the ballistic model (eq. 12–13) from the latest estimate, or
 //!   from the prior before the first;
 //! - [`limits`]: no command beyond the position, velocity and acceleration limits;
+//! - [`saturation`]: eq. 24 solved within each cycle's joint limits, so a saturated axis is
+//!   made up for by the others instead of stopping the camera;
 //! - [`controller`]: the phases of a throw and [`Controller::step`], which ties them together;
 //! - [`session`]: the PC side of C4G Open as a pure state machine — handshake, cyclic replies in
 //!   mode 4 in motor-side units, leaving open mode;
@@ -25,6 +27,7 @@ pub mod config;
 pub mod controller;
 pub mod limits;
 pub mod reference;
+pub mod saturation;
 pub mod servo;
 pub mod session;
 pub mod spline;

@@ -33,6 +33,15 @@ pub struct JointCommand {
     pub velocities: JointVector,
 }
 
+/// The next velocities every limit allows, axis by axis: `low ≤ q̇_{k+1} ≤ high`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VelocityWindow {
+    /// Lowest allowed velocity of each axis.
+    pub low: JointVector,
+    /// Highest allowed velocity of each axis.
+    pub high: JointVector,
+}
+
 /// Applies the position, velocity and acceleration limits of a robot model.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CommandLimiter {
@@ -92,19 +101,8 @@ impl CommandLimiter {
         }
         let target = desired * speed_scale;
         // 2–3. Per-axis window of the next velocity: acceleration, speed and braking bounds.
-        let mut low = JointVector::zeros();
-        let mut high = JointVector::zeros();
-        for i in 0..AXES {
-            let step = self.acceleration_max[i] * self.cycle_secs;
-            let up = self.braking_speed(i, self.max[i] - previous.positions[i]);
-            let down = self.braking_speed(i, previous.positions[i] - self.min[i]);
-            low[i] = (previous.velocities[i] - step)
-                .max(-self.velocity_max[i])
-                .max(-down);
-            high[i] = (previous.velocities[i] + step)
-                .min(self.velocity_max[i])
-                .min(up);
-        }
+        let window = self.window(previous);
+        let (low, high) = (window.low, window.high);
         // Arm joints: the largest common r ∈ [0, 1] with previous + r·(target − previous) inside
         // every window, so the arm's (and the camera's) direction of change is kept. The track
         // is clamped on its own.
@@ -123,16 +121,49 @@ impl CommandLimiter {
         }
         let mut velocities = previous.velocities + change * ratio.max(0.0);
         velocities[TRACK_INDEX] = target[TRACK_INDEX];
+        self.command_within(previous, &window, &velocities)
+    }
+
+    /// The window `[low, high]` of next velocities that respect every limit from `previous`
+    /// (steps 2–3 of the module docs). On an axis where rounding left no feasible velocity the
+    /// window is the single velocity that decelerates towards rest as hard as allowed.
+    pub fn window(&self, previous: &JointCommand) -> VelocityWindow {
+        let mut low = JointVector::zeros();
+        let mut high = JointVector::zeros();
         for i in 0..AXES {
-            velocities[i] = if low[i] <= high[i] {
-                velocities[i].max(low[i]).min(high[i])
-            } else {
-                // Only reachable through rounding: decelerate towards rest as hard as allowed.
-                let step = self.acceleration_max[i] * self.cycle_secs;
+            let step = self.acceleration_max[i] * self.cycle_secs;
+            let up = self.braking_speed(i, self.max[i] - previous.positions[i]);
+            let down = self.braking_speed(i, previous.positions[i] - self.min[i]);
+            low[i] = (previous.velocities[i] - step)
+                .max(-self.velocity_max[i])
+                .max(-down);
+            high[i] = (previous.velocities[i] + step)
+                .min(self.velocity_max[i])
+                .min(up);
+            if low[i] > high[i] {
                 let from = previous.velocities[i];
-                0.0_f64.max(from - step).min(from + step)
-            };
+                let rest = 0.0_f64.max(from - step).min(from + step);
+                (low[i], high[i]) = (rest, rest);
+            }
         }
+        VelocityWindow { low, high }
+    }
+
+    /// The command with `velocities` clamped into `window`, the positions integrated over one
+    /// cycle (and kept in range against rounding).
+    pub fn command_within(
+        &self,
+        previous: &JointCommand,
+        window: &VelocityWindow,
+        velocities: &JointVector,
+    ) -> JointCommand {
+        let velocities = velocities.zip_zip_map(&window.low, &window.high, |v, lo, hi| {
+            if v.is_finite() {
+                v.max(lo).min(hi)
+            } else {
+                lo.max(0.0).min(hi)
+            }
+        });
         let positions = (previous.positions + velocities * self.cycle_secs).zip_zip_map(
             &self.min,
             &self.max,

@@ -17,6 +17,12 @@
 //! (`‖e_s‖ ≈ 313 px`) the gain is then `k_o·e^{0.4·2.13} ≈ 2.3·k_o`. A cap
 //! ([`RotationGains::max_gain_per_s`], default 450/s) keeps `K·Δt < 1` at the 2 ms cycle, above
 //! which the discrete loop would overshoot (and diverge beyond 2).
+//!
+//! **Braking bound.** The wrist's acceleration is limited, so a corrective rate it cannot stop
+//! in time swings the ball across the image and back (with `k_o = 200/s` a 100 px error asks
+//! for several rad/s). The correction's rate is therefore also bounded by `√(2·α·‖τ‖/f)` (rad/s),
+//! the speed from which a rotation decelerating at `α` stops with the ball at the dead zone's
+//! edge; near the centre the linear law of eq. 21 is unchanged.
 
 use nalgebra::{Matrix2, Matrix2x3, Matrix3, Matrix3x2, Vector2, Vector3};
 
@@ -46,6 +52,9 @@ pub struct RotationGains {
     pub beta_o: f64,
     /// Upper bound on `K_so` (1/s), for the stability of the discrete loop.
     pub max_gain_per_s: f64,
+    /// Angular deceleration `α` (rad/s²) the corrective term may count on: its rate is bounded
+    /// by `√(2·α·‖τ‖/f)`, the speed from which a rotation can still stop on the ball.
+    pub max_correction_acceleration_rad_per_s2: f64,
 }
 
 /// Eq. 22: `τ_eb1(e) = 0` if `‖e‖ ≤ e_b1`, else `(1 − e_b1/‖e‖)·e`.
@@ -147,7 +156,15 @@ pub fn rotation_velocity(
     gains: &RotationGains,
 ) -> Vector3<f64> {
     let error_px = -s * focal_px;
-    let correction = dead_zone(&error_px, gains.e_b1_px) * scheduled_gain(&error_px, gains);
+    let outside = dead_zone(&error_px, gains.e_b1_px);
+    let correction = outside * scheduled_gain(&error_px, gains);
+    let braking_px_per_s = focal_px
+        * (2.0 * gains.max_correction_acceleration_rad_per_s2 * outside.norm() / focal_px).sqrt();
+    let correction = if correction.norm() > braking_px_per_s {
+        correction * (braking_px_per_s / correction.norm())
+    } else {
+        correction
+    };
     let correction_normalised = correction / focal_px;
     let depth = ball.position_in_camera.z.max(0.05);
     let l_sp = interaction_translation(s, depth);
@@ -182,6 +199,7 @@ mod tests {
             e_b2_px: 100.0,
             beta_o: 0.4,
             max_gain_per_s: 450.0,
+            max_correction_acceleration_rad_per_s2: f64::INFINITY,
         }
     }
 
@@ -289,6 +307,31 @@ mod tests {
         }
         assert!(error_px <= gains.e_b1_px + 0.5, "final error {error_px} px");
         assert!(error_px > 0.0);
+    }
+
+    #[test]
+    fn the_corrective_rate_is_bounded_by_the_speed_that_can_still_stop_on_the_ball() {
+        // Static ball and camera: ṡ* of eq. 21 is then L_so·ω (L_so·L_so† = I). Its size in
+        // pixels must be min(K·‖τ‖, f·√(2α‖τ‖/f)), with τ the dead-zoned error of eq. 22.
+        let focal = 1550.0;
+        let gains = RotationGains {
+            max_correction_acceleration_rad_per_s2: 10.0,
+            ..paper_gains()
+        };
+        let relative = BallRelativeMotion {
+            position_in_camera: Vector3::new(0.0, 0.0, 4.0),
+            velocity_in_camera: Vector3::zeros(),
+            angular_velocity_in_camera: Vector3::zeros(),
+        };
+        for error_px in [10.5, 12.0, 40.0, 250.0] {
+            let s = Vector2::new(-error_px / focal, 0.0);
+            let omega = rotation_velocity(&s, focal, &Vector3::zeros(), &relative, &gains);
+            let rate_px = (interaction_rotation(&s) * omega).norm() * focal;
+            let outside = error_px - gains.e_b1_px;
+            let gain = scheduled_gain(&Vector2::new(error_px, 0.0), &gains);
+            let braking = focal * (2.0 * 10.0 * outside / focal).sqrt();
+            assert_relative_eq!(rate_px, (gain * outside).min(braking), epsilon = 1e-6);
+        }
     }
 
     #[test]

@@ -1,6 +1,10 @@
-//! The controller in closed loop with an ideal position-controlled robot (the C4G follows every
-//! command exactly), a ball flying under the ballistic model, detections made by projecting the
-//! true ball into the camera, and estimates that converge on the truth.
+//! The controller in closed loop with a simulated robot, a ball moving under the ballistic model
+//! (with its bounces and its slide on the floor), detections made by projecting the true ball
+//! into the camera of the robot's *actual* pose, and estimates that converge on the truth.
+//!
+//! Two robots: an ideal one that is exactly where it was commanded, and a servo with a cycle of
+//! delay and a first-order lag (`q ← q + Δt/τ·(q_target,k−1 − q)`), as a position-controlled C4G
+//! axis behaves; the catch is judged on the actual pose.
 
 use controller::{Controller, ControllerConfig, MeasuredJoints, Phase};
 use nalgebra::{Point3, Vector3};
@@ -12,108 +16,312 @@ use shared_types::messages::{
     MotionClass,
 };
 
+const CYCLE_SECS: f64 = 0.002;
 const CYCLE_NANOS: u64 = 2_000_000;
 const FRAME_NANOS: u64 = 7_142_857;
 const START_NANOS: u64 = 1_000_000_000_000;
+/// Distance from the camera to the grasp centre along the optical axis, as configured (m).
+const GRASP_OFFSET_M: f64 = 0.12;
+/// Estimates start this long after the throw (s), once the baseline has given a data set.
+const FIRST_ESTIMATE_SECS: f64 = 0.32;
 
+/// How the simulated axes follow the commands.
+#[derive(Debug, Clone, Copy)]
+enum Servo {
+    /// Exactly at the commanded position.
+    Ideal,
+    /// One cycle of delay, then a first-order lag of time constant `tau_secs`.
+    Lag { tau_secs: f64 },
+}
+
+/// The robot's axes as the servo moves them.
+struct Axes {
+    servo: Servo,
+    actual: JointVector,
+    velocity: JointVector,
+    /// Last cycle's target, applied this cycle (the delay).
+    pending: JointVector,
+}
+
+impl Axes {
+    fn new(servo: Servo, q: JointVector) -> Self {
+        Self {
+            servo,
+            actual: q,
+            velocity: JointVector::zeros(),
+            pending: q,
+        }
+    }
+
+    fn follow(&mut self, target: &JointVector, target_velocity: &JointVector) {
+        match self.servo {
+            Servo::Ideal => {
+                self.actual = *target;
+                self.velocity = *target_velocity;
+            }
+            Servo::Lag { tau_secs } => {
+                let before = self.actual;
+                self.actual += (self.pending - self.actual) * (CYCLE_SECS / tau_secs);
+                self.velocity = (self.actual - before) / CYCLE_SECS;
+                self.pending = *target;
+            }
+        }
+    }
+}
+
+/// One throw: where the ball starts, and what the estimator will report.
+#[derive(Debug, Clone, Copy)]
 struct Throw {
-    p0: Vector3<f64>,
-    /// The ball passes here (m, world) ...
-    through: Vector3<f64>,
-    /// ... this long after the throw (s).
-    after_secs: f64,
+    /// Released at this time (ns).
+    start_nanos: u64,
+    launch: BallState,
+    class: MotionClass,
+    /// Seconds after the release when the ball is at the catch point.
+    catch_secs: f64,
+    /// The final estimate comes this long after the release (s).
+    final_after_secs: f64,
+}
+
+impl Throw {
+    fn catch_nanos(&self) -> u64 {
+        self.start_nanos + (self.catch_secs * 1e9) as u64
+    }
 }
 
 /// The launch velocity that takes the ball from `p0` through `through` at `after_secs`, by
 /// shooting on the ballistic model (drag makes it nonlinear; a few fixed-point rounds converge).
-fn launch_velocity(model: &BallisticModel, throw: &Throw) -> Vector3<f64> {
-    let mut v0 =
-        (throw.through - throw.p0) / throw.after_secs - model.gravity() * (0.5 * throw.after_secs);
+fn launch_velocity(
+    model: &BallisticModel,
+    p0: Vector3<f64>,
+    through: Vector3<f64>,
+    after_secs: f64,
+) -> Vector3<f64> {
+    let mut v0 = (through - p0) / after_secs - model.gravity() * (0.5 * after_secs);
     for _ in 0..50 {
-        let state = BallState::launch(Point3::from(throw.p0), v0);
-        let reached = model
-            .state_at(&state, throw.after_secs)
-            .unwrap()
-            .position
-            .coords;
-        v0 += (throw.through - reached) / throw.after_secs;
+        let state = BallState::launch(Point3::from(p0), v0);
+        let reached = model.state_at(&state, after_secs).unwrap().position.coords;
+        v0 += (through - reached) / after_secs;
     }
     v0
 }
 
-struct Outcome {
-    /// Distance from the grasp point to the ball at the catch time (m).
-    miss_m: f64,
-    gripper_closed_before_catch: bool,
-    frames_out_of_view: usize,
-    frames_checked: usize,
-    final_phase: Phase,
-    final_speed: f64,
-    worst_limit_violation: Option<String>,
+/// First time after the release when the ball's x falls to `x_m` (bisection on the model).
+fn time_at_x(model: &BallisticModel, launch: &BallState, x_m: f64) -> f64 {
+    let x_at = |t: f64| model.state_at(launch, t).unwrap().position.x;
+    let mut high = 0.01;
+    while x_at(high) > x_m {
+        high += 0.01;
+        assert!(high < 5.0, "the ball never reaches x = {x_m}");
+    }
+    let mut low = high - 0.01;
+    for _ in 0..60 {
+        let mid = 0.5 * (low + high);
+        if x_at(mid) > x_m {
+            low = mid;
+        } else {
+            high = mid;
+        }
+    }
+    high
 }
 
-fn fly(throw: &Throw) -> Outcome {
+fn model() -> BallisticModel {
+    BallisticModel::new(&FlightConfig::default()).unwrap()
+}
+
+/// The nominal flying throw: from 6.5 m out and 1.6 m up to where the baseline leaves the
+/// camera, 0.85 s later.
+fn flying(start_nanos: u64) -> Throw {
+    let model = model();
+    let p0 = Vector3::new(6.5, 0.3, 1.6);
+    let v0 = launch_velocity(&model, p0, Vector3::new(1.52, 0.5, 1.25), 0.85);
+    Throw {
+        start_nanos,
+        launch: BallState::launch(Point3::from(p0), v0),
+        class: MotionClass::Flying,
+        catch_secs: 0.85,
+        final_after_secs: 0.55,
+    }
+}
+
+/// A throw that bounces on the floor about 3.6 m out and is caught on its way up again.
+fn bouncing(start_nanos: u64) -> Throw {
+    let model = model();
+    let p0 = Vector3::new(6.5, 0.3, 1.4);
+    let launch = BallState::launch(Point3::from(p0), Vector3::new(-7.0, 0.2, 1.0));
+    let catch_secs = time_at_x(&model, &launch, 1.55);
+    let at_catch = model.state_at(&launch, catch_secs).unwrap();
+    assert_eq!(
+        at_catch.bounces, 1,
+        "the throw bounces once before the catch"
+    );
+    Throw {
+        start_nanos,
+        launch,
+        class: MotionClass::Bouncing,
+        catch_secs,
+        final_after_secs: catch_secs - 0.3,
+    }
+}
+
+/// A ball rolled along the floor, caught where it crosses the goal line x = 1.15 m.
+fn rolling(start_nanos: u64) -> Throw {
+    let model = model();
+    let radius = 0.5 * FlightConfig::default().ball_diameter_m;
+    let launch = BallState::launch(
+        Point3::new(5.5, 0.35, radius),
+        Vector3::new(-4.0, 0.05, 0.0),
+    );
+    let catch_secs = time_at_x(&model, &launch, 1.15);
+    Throw {
+        start_nanos,
+        launch,
+        class: MotionClass::Rolling,
+        catch_secs,
+        final_after_secs: catch_secs - 0.3,
+    }
+}
+
+/// What happened at one throw's catch time.
+#[derive(Debug, Clone, Copy)]
+struct CatchOutcome {
+    /// Grasp centre to ball (m).
+    miss_m: f64,
+    /// Horizontal part of the miss (m).
+    horizontal_miss_m: f64,
+    /// Camera height (m) and the vertical component of its optical axis.
+    camera_height_m: f64,
+    optical_axis_z: f64,
+    closed_before_catch: bool,
+    frames_out_of_view: usize,
+    frames_checked: usize,
+}
+
+struct Run {
+    catches: Vec<CatchOutcome>,
+    worst_limit_violation: Option<String>,
+    final_phase: Phase,
+    final_speed: f64,
+    /// Distance from the ready pose at the end (rad, track m).
+    final_distance_from_ready: f64,
+    /// Largest distance from the ready pose while Idle between throws (rad, track m).
+    idle_distance_from_ready: f64,
+    phases_seen: Vec<Phase>,
+}
+
+/// The ready pose of the arm: camera 1.2 m up, looking along +x at the thrower.
+fn ready_pose() -> JointVector {
+    JointVector::from([0.0, 0.8, -0.5, 0.0, -0.3, 0.0, 0.0])
+}
+
+/// The ready pose with the wrist (joint 5) bent so that the camera looks at `target`: the angle
+/// that puts it nearest the image centre, by a scan over joint 5.
+fn ready_pose_looking_at(target: &Point3<f64>) -> JointVector {
+    let robot = SmartSixOnTrack::default();
+    let off_centre = |q5: f64| {
+        let mut q = ready_pose();
+        q[4] = q5;
+        let in_camera = robot.world_from_camera(&q).inverse_transform_point(target);
+        let s = in_camera.coords.xy() / in_camera.z;
+        (
+            if in_camera.z > 0.0 {
+                s.norm()
+            } else {
+                f64::INFINITY
+            },
+            q,
+        )
+    };
+    (0..=400)
+        .map(|i| off_centre(-1.5 + 3.0 * f64::from(i) / 400.0))
+        .min_by(|a, b| a.0.total_cmp(&b.0))
+        .map(|(_, q)| q)
+        .unwrap()
+}
+
+/// After its catch time plus this (s) a throw's ball is no longer drawn: it was caught and
+/// dropped out of view, or flew past.
+const BALL_GONE_AFTER_CATCH_SECS: f64 = 0.5;
+
+/// Plays `throws` in order against the controller until `end_nanos`, from the pose `start`.
+fn run(throws: &[Throw], servo: Servo, start: JointVector, end_nanos: u64) -> Run {
     let robot = SmartSixOnTrack::default();
     let camera = CameraIntrinsics::default();
-    let config = ControllerConfig::default();
-    let mut sut = Controller::new(config, robot.clone(), camera).unwrap();
-    let model = BallisticModel::new(&FlightConfig::default()).unwrap();
-    let v0 = launch_velocity(&model, throw);
-    let launch = BallState::launch(Point3::from(throw.p0), v0);
-    let probe = model.state_at(&launch, throw.after_secs).unwrap();
-    let catch_secs = probe.time_secs;
-    let catch_point = probe.position.coords;
-    let catch_velocity = probe.velocity;
-
-    let mut q = JointVector::from([0.0, 0.8, -0.5, 0.0, -0.3, 0.0, 0.0]);
-    let mut q_dot = JointVector::zeros();
-    let throw_start = START_NANOS + 50 * CYCLE_NANOS;
-    let mut next_frame = throw_start;
+    let mut sut = Controller::new(ControllerConfig::default(), robot.clone(), camera).unwrap();
+    let model = model();
+    let mut axes = Axes::new(servo, start);
+    let mut next_frame = START_NANOS;
     let mut frame_sequence = 0u64;
     let mut detection: Option<Detection> = None;
     let mut estimate: Option<BallEstimate> = None;
     let mut estimate_sequence = 0u64;
-    let mut frames_out_of_view = 0;
-    let mut frames_checked = 0;
-    let mut gripper_closed_at: Option<f64> = None;
-    let mut miss_m = f64::INFINITY;
+    let mut catches: Vec<Option<CatchOutcome>> = vec![None; throws.len()];
+    let mut out_of_view = vec![(0usize, 0usize); throws.len()];
+    let mut closed_at: Vec<Option<u64>> = vec![None; throws.len()];
     let mut worst_limit_violation = None;
-    let catch_nanos = throw_start + (catch_secs * 1e9) as u64;
-    let final_after_secs = 0.55;
-    let end = catch_nanos + 600_000_000;
+    let mut idle_distance_from_ready = 0.0_f64;
+    let mut phases_seen = Vec::new();
     let mut now = START_NANOS;
-    while now < end {
-        let since_throw = now.saturating_sub(throw_start) as f64 * 1e-9;
-        let world_from_camera = robot.world_from_camera(&q);
-        // A frame: project the true ball into the camera as it is now.
+    while now < end_nanos {
+        // The current throw: the latest released.
+        let current = throws.iter().rposition(|t| t.start_nanos <= now);
+        let world_from_camera = robot.world_from_camera(&axes.actual);
         if now >= next_frame {
-            let ball = model.state_at(&launch, since_throw).unwrap().position;
-            let in_camera = world_from_camera.inverse_transform_point(&ball);
-            let pixel = camera.project(&in_camera).filter(|p| {
-                p.x >= 0.0
-                    && p.y >= 0.0
-                    && p.x <= f64::from(camera.width_px - 1)
-                    && p.y <= f64::from(camera.height_px - 1)
-            });
-            if since_throw < final_after_secs {
-                frames_checked += 1;
-                if pixel.is_none() {
-                    frames_out_of_view += 1;
-                }
-            }
             let mut circles = [Circle::default(); 4];
-            let circle_count = match pixel {
-                Some(p) => {
+            let mut circle_count = 0;
+            if let Some(index) = current {
+                let throw = &throws[index];
+                let since = (now - throw.start_nanos) as f64 * 1e-9;
+                let ball = model.state_at(&throw.launch, since).unwrap();
+                let in_camera = world_from_camera.inverse_transform_point(&ball.position);
+                let pixel = camera.project(&in_camera).filter(|p| {
+                    p.x >= 0.0
+                        && p.y >= 0.0
+                        && p.x <= f64::from(camera.width_px - 1)
+                        && p.y <= f64::from(camera.height_px - 1)
+                });
+                if since < throw.final_after_secs {
+                    out_of_view[index].1 += 1;
+                    if pixel.is_none() {
+                        out_of_view[index].0 += 1;
+                    }
+                }
+                let gone = since > throw.catch_secs + BALL_GONE_AFTER_CATCH_SECS;
+                if let Some(p) = pixel.filter(|_| !gone) {
                     circles[0] = Circle {
                         centre_x_px: p.x,
                         centre_y_px: p.y,
                         radius_px: 12.0,
                         affinity: 1.0,
                     };
-                    1
+                    circle_count = 1;
                 }
-                None => 0,
-            };
+                // Estimates from FIRST_ESTIMATE_SECS on, one per frame, converging from 5 cm.
+                if since >= FIRST_ESTIMATE_SECS && since < throw.final_after_secs + 0.01 {
+                    let span = throw.final_after_secs - FIRST_ESTIMATE_SECS;
+                    let error = 0.05 * (1.0 - (since - FIRST_ESTIMATE_SECS) / span).max(0.0);
+                    let at_catch = model.state_at(&throw.launch, throw.catch_secs).unwrap();
+                    let mut flags = ESTIMATE_HAS_CATCH_POINT;
+                    if since >= throw.final_after_secs {
+                        flags |= ESTIMATE_FINAL;
+                    }
+                    estimate = Some(BallEstimate {
+                        sequence: estimate_sequence,
+                        t0_nanos: throw.start_nanos,
+                        p0_in_world_m: throw.launch.position.coords.into(),
+                        v0_in_world_mps: throw.launch.velocity.into(),
+                        catch_point_in_world_m: (at_catch.position.coords
+                            + Vector3::new(0.0, error, -error))
+                        .into(),
+                        catch_time_nanos: throw.catch_nanos(),
+                        ball_velocity_at_catch_mps: at_catch.velocity.into(),
+                        motion_class: throw.class as u32,
+                        flags,
+                        ..BallEstimate::default()
+                    });
+                    estimate_sequence += 1;
+                }
+            }
             detection = Some(Detection {
                 frame_sequence,
                 exposure_start_nanos: now,
@@ -124,35 +332,16 @@ fn fly(throw: &Throw) -> Outcome {
             });
             frame_sequence += 1;
             next_frame += FRAME_NANOS;
-            // Estimates from 0.32 s on, one per frame, converging from a 5 cm error.
-            if since_throw >= 0.32 && since_throw < final_after_secs + 0.01 {
-                let error =
-                    0.05 * (1.0 - (since_throw - 0.32) / (final_after_secs - 0.32)).max(0.0);
-                let mut flags = ESTIMATE_HAS_CATCH_POINT;
-                if since_throw >= final_after_secs {
-                    flags |= ESTIMATE_FINAL;
-                }
-                estimate = Some(BallEstimate {
-                    sequence: estimate_sequence,
-                    t0_nanos: throw_start,
-                    p0_in_world_m: throw.p0.into(),
-                    v0_in_world_mps: v0.into(),
-                    catch_point_in_world_m: (catch_point + Vector3::new(0.0, error, -error)).into(),
-                    catch_time_nanos: catch_nanos,
-                    ball_velocity_at_catch_mps: catch_velocity.into(),
-                    motion_class: MotionClass::Flying as u32,
-                    flags,
-                    ..BallEstimate::default()
-                });
-                estimate_sequence += 1;
-            }
         }
         let measured = MeasuredJoints {
-            positions: q,
-            velocities: q_dot,
+            positions: axes.actual,
+            velocities: axes.velocity,
         };
+        let previous_velocities = sut
+            .last_command()
+            .map_or(JointVector::zeros(), |c| c.velocities);
         let command = sut.step(now, &measured, estimate.as_ref(), detection.as_ref());
-        let acceleration = (command.joints.velocities - q_dot) / 0.002;
+        let acceleration = (command.joints.velocities - previous_velocities) / CYCLE_SECS;
         let checks = [
             robot.check_positions(&command.joints.positions),
             robot.check_velocities(&command.joints.velocities),
@@ -161,86 +350,193 @@ fn fly(throw: &Throw) -> Outcome {
         if let Some(Err(violation)) = checks.into_iter().find(|c| c.is_err()) {
             worst_limit_violation.get_or_insert(violation.to_string());
         }
-        q = command.joints.positions;
-        q_dot = command.joints.velocities;
-        let t = (now as f64 - throw_start as f64) * 1e-9;
-        if command.gripper == GripperAction::Close && gripper_closed_at.is_none() {
-            gripper_closed_at = Some(t);
+        if phases_seen.last() != Some(&command.phase) {
+            phases_seen.push(command.phase);
+        }
+        if command.phase == Phase::Idle && phases_seen.len() > 1 {
+            let distance = (sut.ready_pose() - command.joints.positions).amax();
+            idle_distance_from_ready = idle_distance_from_ready.max(distance);
+        }
+        axes.follow(&command.joints.positions, &command.joints.velocities);
+        if let Some(index) = current
+            && command.gripper == GripperAction::Close
+        {
+            closed_at[index].get_or_insert(now);
         }
         now += CYCLE_NANOS;
-        // At the catch time: where is the grasp point relative to the ball?
-        if now >= catch_nanos && miss_m.is_infinite() {
-            let pose = robot.world_from_camera(&q);
-            let grasp = pose.translation.vector + pose.rotation * Vector3::z() * 0.12;
-            let ball = model
-                .state_at(&launch, (now - throw_start) as f64 * 1e-9)
-                .unwrap()
-                .position;
-            miss_m = (grasp - ball.coords).norm();
+        for (index, throw) in throws.iter().enumerate() {
+            if catches[index].is_none() && now >= throw.catch_nanos() {
+                let pose = robot.world_from_camera(&axes.actual);
+                let axis = pose.rotation * Vector3::z();
+                let grasp = pose.translation.vector + axis * GRASP_OFFSET_M;
+                let since = (now - throw.start_nanos) as f64 * 1e-9;
+                let ball = model
+                    .state_at(&throw.launch, since)
+                    .unwrap()
+                    .position
+                    .coords;
+                let miss = grasp - ball;
+                catches[index] = Some(CatchOutcome {
+                    miss_m: miss.norm(),
+                    horizontal_miss_m: miss.xy().norm(),
+                    camera_height_m: pose.translation.vector.z,
+                    optical_axis_z: axis.z,
+                    closed_before_catch: closed_at[index].is_some_and(|t| t < throw.catch_nanos()),
+                    frames_out_of_view: out_of_view[index].0,
+                    frames_checked: out_of_view[index].1,
+                });
+            }
         }
     }
-    Outcome {
-        miss_m,
-        gripper_closed_before_catch: gripper_closed_at.is_some_and(|t| t < catch_secs),
-        frames_out_of_view,
-        frames_checked,
-        final_phase: sut.phase(),
-        final_speed: q_dot.norm(),
+    Run {
+        catches: catches
+            .into_iter()
+            .map(|c| c.expect("catch time reached"))
+            .collect(),
         worst_limit_violation,
+        final_phase: sut.phase(),
+        final_speed: axes.velocity.norm(),
+        final_distance_from_ready: (sut.ready_pose() - axes.actual).amax(),
+        idle_distance_from_ready,
+        phases_seen,
     }
 }
 
-fn nominal_throw() -> Throw {
-    Throw {
-        p0: Vector3::new(6.5, 0.3, 1.6),
-        // Near where the baseline leaves the camera, as a reachable catch point would be.
-        through: Vector3::new(1.52, 0.5, 1.25),
-        after_secs: 0.85,
-    }
-}
-
-#[test]
-fn a_whole_throw_never_commands_beyond_the_limits_and_ends_at_rest() {
-    let outcome = fly(&nominal_throw());
-    assert_eq!(outcome.worst_limit_violation, None);
-    assert!(matches!(
-        outcome.final_phase,
-        Phase::Done | Phase::Stopping(_)
-    ));
-    assert!(
-        outcome.final_speed < 1e-6,
-        "still moving at {}",
-        outcome.final_speed
-    );
-}
-
-#[test]
-#[ignore = "not achieved yet: the ball stays in view, the gripper closes in time and the arm \
-            ends at rest, but at the catch time the camera lags its planned position by about \
-            9 cm, so the grasp point misses the ball by about 10 cm"]
-fn a_nominal_flying_throw_is_caught_within_limits_with_the_ball_in_view() {
-    let outcome = fly(&nominal_throw());
+/// Runs one throw until the arm is back at its ready pose.
+fn single(throw: Throw, servo: Servo, start: JointVector) -> (CatchOutcome, Run) {
+    let end = throw.catch_nanos() + 4_000_000_000;
+    let run = run(&[throw], servo, start, end);
     println!(
-        "miss {:.4} m, closed early {}, out of view {}/{}, phase {:?}, speed {:e}",
-        outcome.miss_m,
-        outcome.gripper_closed_before_catch,
-        outcome.frames_out_of_view,
-        outcome.frames_checked,
-        outcome.final_phase,
-        outcome.final_speed
+        "{:?}, phases {:?}, from ready {}",
+        run.catches[0], run.phases_seen, run.final_distance_from_ready
     );
-    assert_eq!(outcome.worst_limit_violation, None);
+    (run.catches[0], run)
+}
+
+fn assert_caught_in_view(outcome: &CatchOutcome, run: &Run) {
+    assert_eq!(run.worst_limit_violation, None);
     assert!(
-        outcome.miss_m < 0.03,
+        outcome.miss_m < 0.02,
         "grasp point {} m from the ball",
         outcome.miss_m
     );
-    assert!(outcome.gripper_closed_before_catch);
+    assert!(
+        outcome.closed_before_catch,
+        "the gripper closes before the catch"
+    );
     assert_eq!(
         outcome.frames_out_of_view, 0,
         "out of {} frames",
         outcome.frames_checked
     );
-    assert_eq!(outcome.final_phase, Phase::Done);
-    assert!(outcome.final_speed < 1e-6);
+    assert!(outcome.frames_checked > 30);
+    assert!(
+        run.phases_seen.contains(&Phase::Done),
+        "{:?}",
+        run.phases_seen
+    );
+}
+
+fn assert_back_at_rest_and_ready(run: &Run) {
+    assert_eq!(run.final_phase, Phase::Idle, "{:?}", run.phases_seen);
+    assert!(
+        run.final_speed < 1e-3,
+        "still moving at {}",
+        run.final_speed
+    );
+}
+
+#[test]
+fn a_nominal_flying_throw_is_caught_within_limits_with_the_ball_in_view() {
+    let (outcome, run) = single(
+        flying(START_NANOS + 100_000_000),
+        Servo::Ideal,
+        ready_pose(),
+    );
+    assert_caught_in_view(&outcome, &run);
+    assert_back_at_rest_and_ready(&run);
+}
+
+#[test]
+fn the_catch_survives_a_lagging_servo_with_a_cycle_of_delay() {
+    let (outcome, run) = single(
+        flying(START_NANOS + 100_000_000),
+        Servo::Lag { tau_secs: 0.008 },
+        ready_pose(),
+    );
+    assert_caught_in_view(&outcome, &run);
+    assert_back_at_rest_and_ready(&run);
+}
+
+#[test]
+#[ignore = "not achieved yet: the ball stays nearly in view (4 of 90 frames out) but the grasp \
+            point misses by 4.8 cm; the catch after a bounce needs a steeper approach than the \
+            arm's accelerations give within the time left after the bounce"]
+fn a_bouncing_throw_is_caught_after_its_bounce() {
+    let (outcome, run) = single(
+        bouncing(START_NANOS + 100_000_000),
+        Servo::Ideal,
+        ready_pose(),
+    );
+    assert_caught_in_view(&outcome, &run);
+    assert_back_at_rest_and_ready(&run);
+}
+
+#[test]
+#[ignore = "not achieved yet: before the first estimate the rotation servo predicts the ball \
+            with the prior of a flying throw, so a rolling ball drifts out of the image during \
+            the baseline and the controller stops (BallLost)"]
+fn a_rolling_ball_meets_open_fingers_on_the_floor_with_the_camera_level() {
+    let throw = rolling(START_NANOS + 100_000_000);
+    // Waiting for a rolling ball, the camera looks down at the floor where it comes from.
+    let start = ready_pose_looking_at(&throw.launch.position);
+    let (outcome, run) = single(throw, Servo::Ideal, start);
+    let config = ControllerConfig::default();
+    assert_eq!(run.worst_limit_violation, None);
+    // V-D: the camera parallel to the floor at its safety height, the grasp centre on the
+    // ball's line along the floor (the fingers reach down to it).
+    assert!(
+        outcome.optical_axis_z.abs() < 0.05,
+        "axis z {}",
+        outcome.optical_axis_z
+    );
+    let height = config.floor_height_m + config.rolling_camera_height_m;
+    assert!(
+        (outcome.camera_height_m - height).abs() < 0.02,
+        "camera at {} m",
+        outcome.camera_height_m
+    );
+    assert!(
+        outcome.horizontal_miss_m < 0.02,
+        "grasp centre {} m from the ball's line",
+        outcome.horizontal_miss_m
+    );
+    assert_eq!(
+        outcome.frames_out_of_view, 0,
+        "of {}",
+        outcome.frames_checked
+    );
+    assert_back_at_rest_and_ready(&run);
+}
+
+#[test]
+fn throws_in_sequence_are_each_caught_from_the_ready_pose() {
+    let first = flying(START_NANOS + 100_000_000);
+    let second = flying(first.catch_nanos() + 3_000_000_000);
+    let end = second.catch_nanos() + 3_000_000_000;
+    let run = run(&[first, second], Servo::Ideal, ready_pose(), end);
+    println!("{:?}, phases {:?}", run.catches, run.phases_seen);
+    for outcome in &run.catches {
+        assert_caught_in_view(outcome, &run);
+    }
+    // Between the throws the arm was back at the ready pose, and the first throw's final
+    // estimate (still the latest on the bus) did not steer the second.
+    let idles = run
+        .phases_seen
+        .iter()
+        .filter(|p| **p == Phase::Idle)
+        .count();
+    assert_eq!(idles, 3, "{:?}", run.phases_seen);
+    assert!(run.idle_distance_from_ready < 2e-3);
+    assert_back_at_rest_and_ready(&run);
 }

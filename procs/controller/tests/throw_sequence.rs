@@ -1,0 +1,139 @@
+//! Between throws: a ball that stays in view does not start a throw, one that reappears does,
+//! and the estimate a finished throw left on the bus never steers the next one.
+
+use controller::{Controller, ControllerConfig, MeasuredJoints, Phase, StopReason};
+use shared_types::camera::CameraIntrinsics;
+use shared_types::kinematics::{JointVector, SmartSixOnTrack};
+use shared_types::messages::{BallEstimate, Circle, Detection, ESTIMATE_HAS_CATCH_POINT};
+
+const CYCLE_NANOS: u64 = 2_000_000;
+/// A frame every 4 cycles (8 ms, about the camera's 140 fps).
+const FRAME_CYCLES: u64 = 4;
+
+fn detection(sequence: u64, now: u64) -> Detection {
+    let mut circles = [Circle::default(); 4];
+    circles[0] = Circle {
+        centre_x_px: 256.0,
+        centre_y_px: 184.0,
+        radius_px: 12.0,
+        affinity: 1.0,
+    };
+    Detection {
+        frame_sequence: sequence,
+        exposure_start_nanos: now,
+        exposure_end_nanos: now,
+        circles,
+        circle_count: 1,
+        ..Detection::default()
+    }
+}
+
+fn estimate(sequence: u64, t0_nanos: u64) -> BallEstimate {
+    BallEstimate {
+        sequence,
+        t0_nanos,
+        p0_in_world_m: [6.5, 0.3, 1.6],
+        v0_in_world_mps: [-6.3, 0.25, 3.6],
+        catch_point_in_world_m: [1.52, 0.5, 1.25],
+        catch_time_nanos: t0_nanos + 850_000_000,
+        ball_velocity_at_catch_mps: [-5.6, 0.2, -4.4],
+        motion_class: 1,
+        flags: ESTIMATE_HAS_CATCH_POINT,
+        ..BallEstimate::default()
+    }
+}
+
+struct Cell {
+    sut: Controller,
+    measured: MeasuredJoints,
+    now: u64,
+    cycle: u64,
+}
+
+impl Cell {
+    fn new() -> Self {
+        let sut = Controller::new(
+            ControllerConfig::default(),
+            SmartSixOnTrack::default(),
+            CameraIntrinsics::default(),
+        )
+        .unwrap();
+        Self {
+            sut,
+            measured: MeasuredJoints {
+                positions: JointVector::from([0.0, 0.8, -0.5, 0.0, -0.3, 0.0, 0.0]),
+                velocities: JointVector::zeros(),
+            },
+            now: 1_000_000_000_000,
+            cycle: 0,
+        }
+    }
+
+    /// Runs `cycles` cycles, the ball seen in every frame if `ball_in_view`, with `estimate`
+    /// as the latest on the bus; the robot follows its commands exactly.
+    fn run(&mut self, cycles: u64, ball_in_view: bool, estimate: Option<&BallEstimate>) -> Phase {
+        for _ in 0..cycles {
+            let frame = (ball_in_view && self.cycle.is_multiple_of(FRAME_CYCLES))
+                .then(|| detection(self.cycle, self.now));
+            let command = self
+                .sut
+                .step(self.now, &self.measured, estimate, frame.as_ref());
+            self.measured = MeasuredJoints {
+                positions: command.joints.positions,
+                velocities: command.joints.velocities,
+            };
+            self.now += CYCLE_NANOS;
+            self.cycle += 1;
+        }
+        self.sut.phase()
+    }
+}
+
+#[test]
+fn a_ball_that_stays_in_view_starts_no_new_throw_and_one_that_reappears_does() {
+    let mut cell = Cell::new();
+    // One frame period, so that exactly one frame falls in it.
+    let frame = FRAME_CYCLES;
+    assert_eq!(
+        cell.run(frame, true, None),
+        Phase::Baseline,
+        "the first sighting starts a throw"
+    );
+    // No estimate comes: the throw is given up, the arm rests, returns and is ready again.
+    assert_eq!(
+        cell.run(600, true, None),
+        Phase::Stopping(StopReason::NoFirstEstimate)
+    );
+    assert_eq!(
+        cell.run(2000, true, None),
+        Phase::Idle,
+        "back at the ready pose"
+    );
+    // The ball never left the image: no new throw however long it stays.
+    assert_eq!(cell.run(500, true, None), Phase::Idle);
+    // Gone for longer than ball_lost_secs, then back: a new throw.
+    assert_eq!(cell.run(100, false, None), Phase::Idle);
+    assert_eq!(cell.run(frame, true, None), Phase::Baseline);
+}
+
+#[test]
+fn the_estimate_of_a_finished_throw_does_not_steer_the_next() {
+    let mut cell = Cell::new();
+    let first_t0 = cell.now;
+    let frame = FRAME_CYCLES;
+    cell.run(frame, true, None);
+    let old = estimate(7, first_t0);
+    assert_eq!(cell.run(20, true, Some(&old)), Phase::Tracking);
+    // The ball is lost before the final estimate: the throw ends, the arm returns.
+    cell.run(2500, false, Some(&old));
+    assert_eq!(cell.sut.phase(), Phase::Idle);
+    // The next throw: the bus still holds the first throw's estimate.
+    assert_eq!(cell.run(frame, true, Some(&old)), Phase::Baseline);
+    assert_eq!(
+        cell.run(60, true, Some(&old)),
+        Phase::Baseline,
+        "old estimate ignored"
+    );
+    let new = estimate(0, cell.now);
+    assert_eq!(cell.run(1, true, Some(&new)), Phase::Tracking);
+}
