@@ -1,4 +1,13 @@
-//! The simulated cell's ball: the ground truth monocatch is judged against.
+//! The simulated cell: the ground truth monocatch is judged against, and the process
+//! `monocatch-world` that runs it in real time.
+//!
+//! The cell ([`cell::Cell`]) is the ball, the arm behind its C4G controller ([`arm`],
+//! [`emulator`]: the C4G side of C4G Open, fed bytes every 2 ms), the two-finger gripper
+//! ([`gripper`]) with its catch judgement, contacts of the ball with the robot ([`collision`]),
+//! and the 250 Hz motion-capture log ([`truth_log`]). It runs on a virtual clock, so a lockstep
+//! evaluation drives it faster than real time; the process publishes its ground truth on the
+//! truth service at every physics step and its events on the cell-events service, and takes
+//! gripper commands from the controller.
 //!
 //! The ball flies under gravity, quadratic drag (eq. 12 of the paper), Magnus lift and spin decay;
 //! it bounces on the floor through a rigid-sphere impulse model with Coulomb friction, slides,
@@ -29,17 +38,27 @@
 #![warn(missing_docs)]
 
 pub mod aim;
+pub mod arm;
 pub mod ball;
+pub mod cell;
+pub mod collision;
 pub mod contact;
 pub mod dynamics;
+pub mod emulator;
+pub mod gripper;
 pub mod scenario;
 pub mod simulator;
 pub mod spread;
 pub mod throws;
 pub mod trajectory;
+pub mod truth_log;
 
+pub use arm::{ArmConfig, ArmModel, JointTarget, ServoResponse};
 pub use ball::{BallPhysics, BallState, ContactParams, Phase, PhysicsError};
+pub use cell::{Cell, CellConfig};
 pub use contact::{ImpactOutcome, ImpactRegime, floor_impact};
+pub use emulator::{C4gEmulator, DeadlinePolicy, DriveOffReason, EmulatorConfig, EmulatorCounters};
+pub use gripper::{GripperConfig, judge_closure};
 pub use scenario::{Scenario, ScenarioError};
 pub use simulator::{
     AdvanceError, BallEvent, BallEventKind, BallSimulator, DEFAULT_STEP_S, MAX_STEP_S,
