@@ -10,12 +10,14 @@ use shared_types::kinematics::{JointVector, SmartSixOnTrack};
 use shared_types::messages::MotionClass;
 
 use crate::catch::{CatchConfig, CatchPrediction, flight_crossing};
+use crate::covariance::{EstimateCovariance, catch_point_covariance};
 use crate::linear::{LinearConfig, LinearError, fit_drag_free};
 use crate::measurement::{Measurement, MeasurementError};
 use crate::refine::{
     RefineConfig, RefineError, ReliabilityConfig, refine, reliability_test, residual_norms,
+    solution_covariance,
 };
-use crate::rolling::{RollingConfig, RollingError, RollingFit, fit_rolling, floor_point};
+use crate::rolling::{RollingConfig, RollingFit, RollingTest};
 use crate::select::{
     CameraMotion, CatchPoint, SelectionConfig, SelectionError, select_catch_point,
 };
@@ -47,6 +49,10 @@ pub struct PaperConfig {
     /// the last flight estimate on every update) and the frame's time goes to the rolling fit.
     /// Infinity keeps refining the flight always.
     pub flight_refuted_ratio: f64,
+    /// Beyond the paper: compute the covariance of `p₀`, `v₀` (`σ²·(JᵀJ)⁻¹`) and of the catch
+    /// point after every solve. Off by default: it costs one Jacobian and twelve catch searches
+    /// per update, about as much again as the update itself (`benches/implementations.rs`).
+    pub covariance: bool,
 }
 
 impl Default for PaperConfig {
@@ -61,6 +67,7 @@ impl Default for PaperConfig {
             selection: SelectionConfig::default(),
             max_off_floor_fraction: 0.2,
             flight_refuted_ratio: 10.0,
+            covariance: false,
         }
     }
 }
@@ -118,6 +125,8 @@ pub enum Solution {
     Linear,
     /// Levenberg–Marquardt (V-B).
     Refined,
+    /// The Kalman filter's state, carried back to `t₀`.
+    Filtered,
 }
 
 /// The estimator's current belief about the throw.
@@ -144,6 +153,8 @@ pub struct Estimate {
     pub measurements_rejected: usize,
     /// Refinement has stopped: the catch is within the gripper's closing time (V-B).
     pub is_final: bool,
+    /// The uncertainty of `p₀`, `v₀` and of the catch point, when computed.
+    pub covariance: Option<EstimateCovariance>,
 }
 
 /// Where the estimator stands before it has an estimate.
@@ -195,8 +206,8 @@ pub struct PaperEstimator {
     measurements: Vec<Measurement>,
     /// Measurements in the next flight solve (V-C).
     active: Vec<bool>,
-    /// Measurements in the next rolling fit (V-C applied to the rolling residuals).
-    rolling_active: Vec<bool>,
+    /// The rolling hypothesis and the measurements it admits (V-C applied to V-D).
+    rolling: RollingTest,
     norms: Vec<f64>,
     /// Measurements already through a reliability test; later ones are new.
     tested: usize,
@@ -286,10 +297,10 @@ impl PaperEstimator {
         Ok(Self {
             config,
             model,
-            measurements: Vec::new(),
-            active: Vec::new(),
-            rolling_active: Vec::new(),
-            norms: Vec::new(),
+            measurements: Vec::with_capacity(MEASUREMENT_CAPACITY),
+            active: Vec::with_capacity(MEASUREMENT_CAPACITY),
+            rolling: RollingTest::with_capacity(MEASUREMENT_CAPACITY),
+            norms: Vec::with_capacity(MEASUREMENT_CAPACITY),
             tested: 0,
             estimate: None,
             pending: Pending::Collecting {
@@ -304,7 +315,7 @@ impl PaperEstimator {
     pub fn reset(&mut self) {
         self.measurements.clear();
         self.active.clear();
-        self.rolling_active.clear();
+        self.rolling.clear();
         self.tested = 0;
         self.estimate = None;
         self.pending = Pending::Collecting {
@@ -329,31 +340,13 @@ impl PaperEstimator {
         measurements: &[Measurement],
         now_secs: f64,
     ) -> Result<Option<&Estimate>, UpdateError> {
-        if !now_secs.is_finite() {
-            return Err(UpdateError::NotFiniteNow { now_secs });
-        }
-        // Check them all before taking any.
-        let mut previous = self.measurements.last().map(|m| m.time_secs);
-        for m in measurements {
-            m.validate()?;
-            if m.time_secs < 0.0 {
-                return Err(UpdateError::BeforeOrigin {
-                    time_secs: m.time_secs,
-                });
-            }
-            if let Some(previous_secs) = previous
-                && m.time_secs <= previous_secs
-            {
-                return Err(UpdateError::OutOfOrder {
-                    time_secs: m.time_secs,
-                    previous_secs,
-                });
-            }
-            previous = Some(m.time_secs);
-        }
+        check_sequence(
+            self.measurements.last().map(|m| m.time_secs),
+            measurements,
+            now_secs,
+        )?;
         self.measurements.extend_from_slice(measurements);
         self.active.resize(self.measurements.len(), true);
-        self.rolling_active.resize(self.measurements.len(), true);
         if self.estimate.is_some_and(|e| e.is_final) {
             return Ok(self.estimate.as_ref());
         }
@@ -524,7 +517,16 @@ impl PaperEstimator {
             }
         }
         let (p0, v0) = p0v0;
-        let rolling = self.rolling_hypothesis().ok();
+        let rolling = self
+            .rolling
+            .run(
+                &self.measurements,
+                self.model.contact_height_m(),
+                &self.config.rolling,
+                &self.config.reliability,
+                self.config.max_off_floor_fraction,
+            )
+            .ok();
         let is_rolling = rolling.is_some_and(|r| r.residual_rms < flight_residual_rms);
         let (catch, motion) = if is_rolling {
             let catch = rolling.and_then(|r| rolling_catch(&r, &self.config.catch));
@@ -547,6 +549,32 @@ impl PaperEstimator {
         };
         let is_final =
             catch.is_some_and(|c| c.time_secs - now_secs <= self.config.catch.gripper_closing_secs);
+        let covariance = if self.config.covariance && solution == Solution::Refined {
+            solution_covariance(
+                &self.model,
+                &self.measurements,
+                &self.active,
+                &p0,
+                &v0,
+                &self.config.refine,
+            )
+            .map(|p0_v0| EstimateCovariance {
+                p0_v0,
+                catch_point_m2: (motion != MotionClass::Rolling)
+                    .then(|| {
+                        catch_point_covariance(
+                            &self.model,
+                            &BallState::launch(p0, v0),
+                            &p0_v0,
+                            self.config.catch.catch_plane_x_m,
+                            &self.config.catch,
+                        )
+                    })
+                    .flatten(),
+            })
+        } else {
+            None
+        };
         Some(Estimate {
             p0_in_world: p0,
             v0_in_world: v0,
@@ -558,58 +586,13 @@ impl PaperEstimator {
             measurements_used: used,
             measurements_rejected: rejected,
             is_final,
+            covariance,
         })
-    }
-
-    /// V-D with its own reliability test: fit, score every measurement on the fitted path,
-    /// exclude the incoherent ones, fit again.
-    fn rolling_hypothesis(&mut self) -> Result<RollingFit, RollingError> {
-        let height = self.model.contact_height_m();
-        let rolling_config = &self.config.rolling;
-        let total = self.measurements.len();
-        let mut off_floor = 0;
-        for (m, a) in self.measurements.iter().zip(self.rolling_active.iter_mut()) {
-            if floor_point(m, height, rolling_config).is_none() {
-                off_floor += 1;
-                *a = false;
-            }
-        }
-        if off_floor as f64 > self.config.max_off_floor_fraction * total as f64 {
-            return Err(RollingError::OffFloor { off_floor, total });
-        }
-        let mut fit = fit_rolling(
-            &self.measurements,
-            &self.rolling_active,
-            height,
-            rolling_config,
-        )?;
-        for _ in 0..2 {
-            self.norms.clear();
-            self.norms
-                .extend(self.measurements.iter().map(|m| fit.residual_norm(m)));
-            for (n, m) in self.norms.iter_mut().zip(&self.measurements) {
-                if floor_point(m, height, rolling_config).is_none() {
-                    *n = f64::INFINITY;
-                }
-            }
-            reliability_test(
-                &self.norms,
-                &mut self.rolling_active,
-                &self.config.reliability,
-            );
-            fit = fit_rolling(
-                &self.measurements,
-                &self.rolling_active,
-                height,
-                rolling_config,
-            )?;
-        }
-        Ok(fit)
     }
 }
 
 /// The catch of a rolling ball: where its path crosses the goal line (V-D).
-fn rolling_catch(fit: &RollingFit, config: &CatchConfig) -> Option<CatchPrediction> {
+pub(crate) fn rolling_catch(fit: &RollingFit, config: &CatchConfig) -> Option<CatchPrediction> {
     let time_secs = fit.goal_crossing_secs(config.goal_line_x_m, 0.0)?;
     Some(CatchPrediction {
         time_secs,
@@ -620,7 +603,7 @@ fn rolling_catch(fit: &RollingFit, config: &CatchConfig) -> Option<CatchPredicti
 }
 
 /// RMS of the norms of the active measurements.
-fn rms_of_active(norms: &[f64], active: &[bool]) -> f64 {
+pub(crate) fn rms_of_active(norms: &[f64], active: &[bool]) -> f64 {
     let (sum, count) = norms
         .iter()
         .zip(active)
@@ -631,4 +614,39 @@ fn rms_of_active(norms: &[f64], active: &[bool]) -> f64 {
     } else {
         (sum / count as f64).sqrt()
     }
+}
+
+/// Measurements an estimator makes room for when it is built: more than three seconds at
+/// 140 fps, longer than any throw, so a throw does not reallocate.
+pub const MEASUREMENT_CAPACITY: usize = 512;
+
+/// Checks `measurements` before an estimator takes any of them: usable numbers, times at or
+/// after `t₀`, strictly increasing from `previous_secs`, and a finite `now_secs`.
+pub fn check_sequence(
+    previous_secs: Option<f64>,
+    measurements: &[Measurement],
+    now_secs: f64,
+) -> Result<(), UpdateError> {
+    if !now_secs.is_finite() {
+        return Err(UpdateError::NotFiniteNow { now_secs });
+    }
+    let mut previous = previous_secs;
+    for m in measurements {
+        m.validate()?;
+        if m.time_secs < 0.0 {
+            return Err(UpdateError::BeforeOrigin {
+                time_secs: m.time_secs,
+            });
+        }
+        if let Some(previous_secs) = previous
+            && m.time_secs <= previous_secs
+        {
+            return Err(UpdateError::OutOfOrder {
+                time_secs: m.time_secs,
+                previous_secs,
+            });
+        }
+        previous = Some(m.time_secs);
+    }
+    Ok(())
 }

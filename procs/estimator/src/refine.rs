@@ -13,7 +13,7 @@
 use std::cell::RefCell;
 
 use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt, TerminationReason};
-use nalgebra::{DVector, Dyn, OMatrix, Owned, Point3, U6, Vector2, Vector3, Vector6};
+use nalgebra::{DVector, Dyn, Matrix6, OMatrix, Owned, Point3, U6, Vector2, Vector3, Vector6};
 use serde::{Deserialize, Serialize};
 use shared_types::flight::{AdvanceError, BallState, BallisticModel};
 
@@ -29,6 +29,8 @@ pub struct RefineConfig {
     pub patience: usize,
     /// Forward-difference step, relative to `max(|x_j|, 1)`.
     pub jacobian_step: f64,
+    /// Beyond the paper: the detected radius as a depth measurement in the cost.
+    pub radius_depth: RadiusDepthConfig,
 }
 
 impl Default for RefineConfig {
@@ -37,7 +39,52 @@ impl Default for RefineConfig {
             tolerance: 1e-7,
             patience: 20,
             jacobian_step: 1e-7,
+            radius_depth: RadiusDepthConfig::default(),
         }
+    }
+}
+
+/// The detected radius `r` as a measurement of the depth, `Z ≈ f·R/r` (beyond the paper, which
+/// uses the centre only). Each measurement with a radius adds the residual
+/// `w·(R/z̃_k^c − r_k/f)`: the predicted and the detected radius in normalised image units, the
+/// same units as the centre's residual, so `w = σ_centre/σ_radius` weighs them by their noise.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RadiusDepthConfig {
+    /// The weight `w`; 0 leaves the radius out (the paper's cost).
+    pub weight: f64,
+    /// Focal length `f` (px) that converts the detected radius.
+    pub focal_px: f64,
+    /// The ball's radius `R` (m).
+    pub ball_radius_m: f64,
+}
+
+impl Default for RadiusDepthConfig {
+    fn default() -> Self {
+        Self {
+            weight: 0.0,
+            focal_px: 1550.0,
+            ball_radius_m: 0.0425,
+        }
+    }
+}
+
+impl RadiusDepthConfig {
+    /// Whether the radius is in the cost.
+    pub fn enabled(&self) -> bool {
+        self.weight > 0.0 && self.focal_px > 0.0 && self.ball_radius_m > 0.0
+    }
+
+    /// The radius residual rows of the `active` measurements.
+    fn rows(&self, measurements: &[Measurement], active: &[bool]) -> usize {
+        if !self.enabled() {
+            return 0;
+        }
+        measurements
+            .iter()
+            .zip(active)
+            .filter(|(m, a)| **a && m.radius_px.is_some())
+            .count()
     }
 }
 
@@ -118,14 +165,15 @@ pub struct Reliability {
 }
 
 /// The ball's predicted image coordinates for each measurement, in time order, from `p0`, `v0`
-/// at `t₀` (eq. 11 and 7); returns the ball's state at the last measurement. A prediction behind the camera is projected as if 1 cm in front, which
-/// keeps the cost finite and continuous while the solver moves it back into view.
+/// at `t₀` (eq. 11 and 7), with the depth `z̃_k^c` (m) of each prediction; returns the ball's
+/// state at the last measurement. A prediction behind the camera is projected as if 1 cm in
+/// front, which keeps the cost finite and continuous while the solver moves it back into view.
 pub fn predict_image(
     model: &BallisticModel,
     p0: &Point3<f64>,
     v0: &Vector3<f64>,
     measurements: &[Measurement],
-    mut each: impl FnMut(usize, Vector2<f64>),
+    mut each: impl FnMut(usize, Vector2<f64>, f64),
 ) -> Result<BallState, AdvanceError> {
     let mut state = BallState::launch(*p0, *v0);
     for (k, m) in measurements.iter().enumerate() {
@@ -133,7 +181,11 @@ pub fn predict_image(
         model.advance(&mut state, until)?;
         let in_camera = m.world_from_camera.inverse_transform_point(&state.position);
         let depth = in_camera.z.max(0.01);
-        each(k, Vector2::new(in_camera.x / depth, in_camera.y / depth));
+        each(
+            k,
+            Vector2::new(in_camera.x / depth, in_camera.y / depth),
+            depth,
+        );
     }
     Ok(state)
 }
@@ -148,7 +200,7 @@ pub fn residual_norms(
     norms: &mut Vec<f64>,
 ) -> Result<BallState, AdvanceError> {
     norms.clear();
-    predict_image(model, p0, v0, measurements, |k, s| {
+    predict_image(model, p0, v0, measurements, |k, s, _| {
         norms.push((s - measurements[k].image_xy).norm());
     })
 }
@@ -169,11 +221,12 @@ pub fn refine(
         model,
         measurements,
         active,
-        rows: 2 * used,
+        rows: 2 * used + config.radius_depth.rows(measurements, active),
         params: Vector6::new(
             start.0.x, start.0.y, start.0.z, start.1.x, start.1.y, start.1.z,
         ),
         jacobian_step: config.jacobian_step,
+        radius_depth: config.radius_depth,
         last: RefCell::new(None),
     };
     let solver = LevenbergMarquardt::new()
@@ -200,6 +253,44 @@ pub fn refine(
         evaluations: report.number_of_evaluations,
         converged,
     })
+}
+
+/// The covariance of `[p₀; v₀]` at a solution of eq. 10, `σ²·(JᵀJ)⁻¹`, from the same
+/// forward-difference Jacobian `J` Levenberg–Marquardt uses, with the noise variance estimated
+/// from the residual: `σ² = ‖r‖² / (m − 6)` over its `m` rows (two per active measurement, three
+/// with the radius in the cost). `None` when fewer
+/// than four measurements are active or `JᵀJ` is singular.
+pub fn solution_covariance(
+    model: &BallisticModel,
+    measurements: &[Measurement],
+    active: &[bool],
+    p0: &Point3<f64>,
+    v0: &Vector3<f64>,
+    config: &RefineConfig,
+) -> Option<Matrix6<f64>> {
+    let used = active.iter().filter(|a| **a).count();
+    if used < 4 {
+        return None;
+    }
+    let problem = FlightProblem {
+        model,
+        measurements,
+        active,
+        rows: 2 * used + config.radius_depth.rows(measurements, active),
+        params: Vector6::new(p0.x, p0.y, p0.z, v0.x, v0.y, v0.z),
+        jacobian_step: config.jacobian_step,
+        radius_depth: config.radius_depth,
+        last: RefCell::new(None),
+    };
+    let residuals = problem.residuals()?;
+    let jacobian = problem.jacobian()?;
+    let sigma2 = residuals.norm_squared() / (problem.rows - 6) as f64;
+    let information = jacobian.transpose() * &jacobian;
+    let covariance = information.try_inverse()? * sigma2;
+    covariance
+        .iter()
+        .all(|v| v.is_finite())
+        .then_some(covariance)
 }
 
 /// The reliability test (paper V-C): from the residual norms of *all* measurements after a solve,
@@ -258,23 +349,33 @@ struct FlightProblem<'a> {
     rows: usize,
     params: Vector6<f64>,
     jacobian_step: f64,
+    radius_depth: RadiusDepthConfig,
     /// The residuals last computed and where: the solver asks for the Jacobian at the point
     /// whose residuals it has just evaluated, and the forward differences reuse them.
     last: RefCell<Option<(Vector6<f64>, DVector<f64>)>>,
 }
 
 impl FlightProblem<'_> {
-    /// Residuals `ŝ_k − s_k` of the active measurements at `x`, into `out` (2 rows each).
+    /// Residuals `ŝ_k − s_k` of the active measurements at `x`, into `out` (2 rows each, and a
+    /// third for the radius when it is in the cost).
     fn residuals_into(&self, x: &Vector6<f64>, out: &mut [f64]) -> Option<()> {
         let p0 = Point3::new(x[0], x[1], x[2]);
         let v0 = Vector3::new(x[3], x[4], x[5]);
+        let radius = self.radius_depth;
+        let with_radius = radius.enabled();
         let mut row = 0;
-        predict_image(self.model, &p0, &v0, self.measurements, |k, s| {
+        predict_image(self.model, &p0, &v0, self.measurements, |k, s, depth| {
+            let m = &self.measurements[k];
             if self.active[k] {
-                let r = s - self.measurements[k].image_xy;
+                let r = s - m.image_xy;
                 out[row] = r.x;
                 out[row + 1] = r.y;
                 row += 2;
+                if let (true, Some(radius_px)) = (with_radius, m.radius_px) {
+                    out[row] = radius.weight
+                        * (radius.ball_radius_m / depth - radius_px / radius.focal_px);
+                    row += 1;
+                }
             }
         })
         .ok()?;

@@ -20,6 +20,7 @@ use nalgebra::{DMatrix, DVector, Point3, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::measurement::Measurement;
+use crate::refine::{ReliabilityConfig, reliability_test};
 
 /// Where a ball can roll, and how many points a fit needs.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -235,4 +236,67 @@ fn least_squares(a: DMatrix<f64>, b: &DVector<f64>) -> Option<DVector<f64>> {
     }
     let x = svd.solve(b, 0.0).ok()?;
     x.iter().all(|v| v.is_finite()).then_some(x)
+}
+
+/// The rolling hypothesis with its own reliability test (paper V-C applied to V-D): fit, score
+/// every measurement on the fitted path, exclude the incoherent ones, fit again. It keeps which
+/// measurements it admits from one update to the next; any estimator can run it.
+#[derive(Debug, Clone, Default)]
+pub struct RollingTest {
+    active: Vec<bool>,
+    norms: Vec<f64>,
+}
+
+impl RollingTest {
+    /// A test that has seen no measurement, with room for `capacity` of them.
+    pub fn with_capacity(capacity: usize) -> Self {
+        Self {
+            active: Vec::with_capacity(capacity),
+            norms: Vec::with_capacity(capacity),
+        }
+    }
+
+    /// Forgets the throw.
+    pub fn clear(&mut self) {
+        self.active.clear();
+        self.norms.clear();
+    }
+
+    /// Tests the hypothesis on `measurements` (all of the throw, in time order): refused when
+    /// more than `max_off_floor_fraction` of the rays miss the floor region.
+    pub fn run(
+        &mut self,
+        measurements: &[Measurement],
+        centre_height_m: f64,
+        config: &RollingConfig,
+        reliability: &ReliabilityConfig,
+        max_off_floor_fraction: f64,
+    ) -> Result<RollingFit, RollingError> {
+        self.active.resize(measurements.len(), true);
+        let total = measurements.len();
+        let mut off_floor = 0;
+        for (m, a) in measurements.iter().zip(self.active.iter_mut()) {
+            if floor_point(m, centre_height_m, config).is_none() {
+                off_floor += 1;
+                *a = false;
+            }
+        }
+        if off_floor as f64 > max_off_floor_fraction * total as f64 {
+            return Err(RollingError::OffFloor { off_floor, total });
+        }
+        let mut fit = fit_rolling(measurements, &self.active, centre_height_m, config)?;
+        for _ in 0..2 {
+            self.norms.clear();
+            self.norms.extend(measurements.iter().map(|m| {
+                if floor_point(m, centre_height_m, config).is_none() {
+                    f64::INFINITY
+                } else {
+                    fit.residual_norm(m)
+                }
+            }));
+            reliability_test(&self.norms, &mut self.active, reliability);
+            fit = fit_rolling(measurements, &self.active, centre_height_m, config)?;
+        }
+        Ok(fit)
+    }
 }

@@ -1,0 +1,66 @@
+//! How sure an estimate is: the covariance of `(p₀, v₀)` and of the catch point (beyond the
+//! paper, which publishes none).
+//!
+//! The estimators give the covariance `Σ` of a ball state (the launch state for the
+//! least-squares estimators, `σ²·(JᵀJ)⁻¹` of their last solve; the current state for the
+//! Kalman filter). The catch point `p×(x)` is where the path from that state crosses the catch
+//! plane, so to first order its covariance is `J×·Σ·J×ᵀ`, `J× = ∂p×/∂x` by central differences
+//! of the same crossing search the catch comes from.
+
+use nalgebra::{Matrix3, Matrix6, SMatrix, Vector6};
+use shared_types::flight::{BallState, BallisticModel};
+
+use crate::catch::{CatchConfig, flight_crossing};
+
+/// The uncertainty published with an estimate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EstimateCovariance {
+    /// Covariance of `[p₀; v₀]` (m², m²/s, m²/s²), world frame.
+    pub p0_v0: Matrix6<f64>,
+    /// Covariance of the catch point (m²), world frame, when the path reaches the catch plane.
+    pub catch_point_m2: Option<Matrix3<f64>>,
+}
+
+/// The state as `[p; v]`.
+fn as_vector(state: &BallState) -> Vector6<f64> {
+    let (p, v) = (state.position, state.velocity);
+    Vector6::new(p.x, p.y, p.z, v.x, v.y, v.z)
+}
+
+/// `J×·Σ·J×ᵀ`: the covariance of where the path from `start` crosses the plane
+/// `x = plane_x_m`, given the covariance `start_covariance` of `start`'s `[p; v]`. `None` when a
+/// path near `start` does not reach the plane within the horizon.
+pub fn catch_point_covariance(
+    model: &BallisticModel,
+    start: &BallState,
+    start_covariance: &Matrix6<f64>,
+    plane_x_m: f64,
+    config: &CatchConfig,
+) -> Option<Matrix3<f64>> {
+    let x = as_vector(start);
+    let crossing = |x: &Vector6<f64>| {
+        let mut state = *start;
+        state.position = nalgebra::Point3::new(x[0], x[1], x[2]);
+        state.velocity = nalgebra::Vector3::new(x[3], x[4], x[5]);
+        flight_crossing(model, &state, plane_x_m, config)
+            .ok()
+            .and_then(|(c, _)| c)
+            .map(|c| c.point_in_world.coords)
+    };
+    let mut jacobian = SMatrix::<f64, 3, 6>::zeros();
+    for j in 0..6 {
+        // A step far above the crossing's round-off (it is bisected to 1e-15 s) and far below
+        // the state's uncertainty.
+        let h = 1e-5 * x[j].abs().max(1.0);
+        let (mut plus, mut minus) = (x, x);
+        plus[j] += h;
+        minus[j] -= h;
+        let column = (crossing(&plus)? - crossing(&minus)?) / (plus[j] - minus[j]);
+        jacobian.set_column(j, &column);
+    }
+    let covariance = jacobian * start_covariance * jacobian.transpose();
+    covariance
+        .iter()
+        .all(|v| v.is_finite())
+        .then_some(covariance)
+}

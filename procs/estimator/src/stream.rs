@@ -1,0 +1,523 @@
+//! The estimator process without the bus: robot states and detections in, measurements and
+//! estimates out, one throw after the other.
+//!
+//! **Measurements.** A detection's time is the middle of its exposure; its camera pose is the
+//! [`PoseHistory`] at that time plus the configured kinematics–vision latency offset. The ball's
+//! centre is normalised with the camera intrinsics.
+//!
+//! **Throws.** A throw starts at the first detection of a ball after the ball was absent (no
+//! detection with a ball) for at least `absence_ms`; its time origin `t₀` is that detection's
+//! time. It ends when its estimate becomes final (the ball is then ignored until it has been
+//! absent again, so the ball in the gripper starts no throw) or when the ball is lost (absent for
+//! `absence_ms`).
+//!
+//! **Hot swap.** A replacement estimator reads the measurement history that the running one
+//! publishes ([`Tracker::adopt`]): if the newest throw in it is still going on, it rebuilds the
+//! estimator from those measurements (and its own of the same throw, if it already took some) and
+//! carries on with that throw.
+
+use nalgebra::{Isometry3, Point2};
+use serde::Deserialize;
+use shared_types::camera::CameraIntrinsics;
+use shared_types::messages::{
+    BallEstimate, BallMeasurement, Detection, ESTIMATE_FINAL, ESTIMATE_HAS_CATCH_POINT,
+    ESTIMATE_HAS_COVARIANCE, MotionClass, RobotState, Trace,
+};
+
+use crate::measurement::Measurement;
+use crate::paper::{Estimate, MEASUREMENT_CAPACITY, PaperConfigError, UpdateError};
+use crate::pose::{PoseHistory, PoseLookupError, PosePartsError, PoseSampleError, pose_from_parts};
+use crate::trajectory::{EstimatorsConfig, Implementation, TrajectoryEstimator, build};
+use crate::{baseline::LinearEstimatorConfig, ekf::EkfConfig, paper::PaperConfig};
+
+/// How detections become measurements and throws.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StreamConfig {
+    /// Kinematics–vision latency offset (ms): the camera pose of a detection is taken at the
+    /// exposure midpoint plus this (the paper estimates it; positive when the robot state's
+    /// stamps lag the camera's).
+    pub latency_offset_ms: f64,
+    /// How far beyond the robot states held a pose may be extrapolated (ms); two controller
+    /// cycles, so a detection that arrives before the state of its exposure is still measured.
+    pub max_pose_extrapolation_ms: f64,
+    /// Robot states kept (one a 2 ms cycle: 512 ≈ one second).
+    pub pose_history_len: usize,
+    /// A throw ends when the ball has been absent this long, and the next starts after it (ms).
+    pub absence_ms: f64,
+}
+
+impl Default for StreamConfig {
+    fn default() -> Self {
+        Self {
+            latency_offset_ms: 0.0,
+            max_pose_extrapolation_ms: 4.0,
+            pose_history_len: 512,
+            absence_ms: 150.0,
+        }
+    }
+}
+
+/// The estimator process's configuration file (TOML); every table is optional.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ProcessConfig {
+    /// The camera's intrinsics (the same keys as the cell configuration's `[camera]`).
+    pub camera: CameraIntrinsics,
+    /// Measurements and throws.
+    pub stream: StreamConfig,
+    /// The paper's estimator.
+    pub paper: PaperConfig,
+    /// The drag-free baseline.
+    pub linear: LinearEstimatorConfig,
+    /// The Kalman filter.
+    pub ekf: EkfConfig,
+}
+
+impl ProcessConfig {
+    /// The estimators' part.
+    pub fn estimators(&self) -> EstimatorsConfig {
+        EstimatorsConfig {
+            paper: self.paper,
+            linear: self.linear,
+            ekf: self.ekf,
+        }
+    }
+}
+
+/// Something that happened to the throw with a frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ThrowEvent {
+    /// A throw started with this frame.
+    Started {
+        /// Its time origin (ns).
+        start_nanos: u64,
+    },
+    /// Its estimate became final.
+    Finished {
+        /// Its time origin (ns).
+        start_nanos: u64,
+    },
+    /// The ball was lost before the estimate became final.
+    Lost {
+        /// Its time origin (ns).
+        start_nanos: u64,
+    },
+}
+
+/// What one frame produced.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct FrameOutput {
+    /// The measurement taken, to publish on the measurement history.
+    pub measurement: Option<BallMeasurement>,
+    /// The estimate, to publish.
+    pub estimate: Option<BallEstimate>,
+    /// A throw started, finished or was lost.
+    pub event: Option<ThrowEvent>,
+}
+
+/// A frame or a robot state the tracker could not use.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum StreamError {
+    /// No camera pose for the detection's exposure.
+    #[error("frame {frame}: {source}")]
+    NoPose {
+        /// The frame's sequence number.
+        frame: u64,
+        /// Why.
+        source: PoseLookupError,
+    },
+    /// The estimator refused the measurement.
+    #[error("frame {frame}: {source}")]
+    Refused {
+        /// The frame's sequence number.
+        frame: u64,
+        /// Why.
+        source: UpdateError,
+    },
+    /// The robot state's camera pose is unusable.
+    #[error(transparent)]
+    BadState(#[from] PoseSampleError),
+    /// A measurement of the history holds an unusable camera pose.
+    #[error("measurement of frame {frame} in the history: {source}")]
+    BadHistory {
+        /// The frame's sequence number.
+        frame: u64,
+        /// Why.
+        source: PosePartsError,
+    },
+}
+
+/// Where the tracker is in the throw.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Phase {
+    Idle,
+    Tracking { start_nanos: u64 },
+    Finished { start_nanos: u64 },
+}
+
+/// One estimator implementation fed from the stream (see the module documentation).
+pub struct Tracker {
+    config: StreamConfig,
+    camera: CameraIntrinsics,
+    estimator: Box<dyn TrajectoryEstimator>,
+    poses: PoseHistory,
+    phase: Phase,
+    last_ball_nanos: Option<u64>,
+    /// The measurements of the current throw, as published.
+    throw_measurements: Vec<BallMeasurement>,
+    scratch: Vec<Measurement>,
+    sequence: u64,
+}
+
+impl std::fmt::Debug for Tracker {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Tracker")
+            .field("implementation", &self.estimator.kind())
+            .field("phase", &self.phase)
+            .field("measurements", &self.throw_measurements.len())
+            .finish_non_exhaustive()
+    }
+}
+
+/// Nanoseconds of a (possibly negative) number of milliseconds.
+fn ms_to_nanos(ms: f64) -> i64 {
+    (ms * 1e6).round() as i64
+}
+
+/// Seconds from `origin_nanos` to `nanos` (negative before it).
+fn secs_since(nanos: u64, origin_nanos: u64) -> f64 {
+    (nanos as i128 - origin_nanos as i128) as f64 * 1e-9
+}
+
+/// The middle of an exposure (ns); the end if the stamps are inconsistent.
+pub fn exposure_midpoint_nanos(start_nanos: u64, end_nanos: u64) -> u64 {
+    if end_nanos >= start_nanos {
+        start_nanos + (end_nanos - start_nanos) / 2
+    } else {
+        end_nanos
+    }
+}
+
+/// The estimator's measurement of a published one, timed from `throw_start_nanos`.
+pub fn measurement_of(
+    message: &BallMeasurement,
+    throw_start_nanos: u64,
+    camera: &CameraIntrinsics,
+) -> Result<Measurement, PosePartsError> {
+    let world_from_camera: Isometry3<f64> = pose_from_parts(
+        message.camera_position_in_world_m,
+        message.world_from_camera_rotation_xyzw,
+    )?;
+    Ok(Measurement {
+        time_secs: secs_since(message.stamp_nanos, throw_start_nanos),
+        image_xy: camera.normalise(Point2::new(message.centre_x_px, message.centre_y_px)),
+        radius_px: (message.radius_px > 0.0).then_some(message.radius_px),
+        world_from_camera,
+    })
+}
+
+/// The wire form of `estimate`, for a throw whose time origin is `t0_nanos`.
+pub fn estimate_message(
+    estimate: &Estimate,
+    implementation: Implementation,
+    t0_nanos: u64,
+    sequence: u64,
+    trace: Trace,
+) -> BallEstimate {
+    let nanos_after = |secs: f64| (t0_nanos as f64 + secs.max(0.0) * 1e9).round() as u64;
+    let mut message = BallEstimate {
+        sequence,
+        t0_nanos,
+        p0_in_world_m: estimate.p0_in_world.coords.into(),
+        v0_in_world_mps: estimate.v0_in_world.into(),
+        residual_rms: match (estimate.motion, &estimate.rolling) {
+            (MotionClass::Rolling, Some(r)) => r.residual_rms,
+            _ => estimate.flight_residual_rms,
+        },
+        measurements_used: estimate.measurements_used as u32,
+        measurements_rejected: estimate.measurements_rejected as u32,
+        motion_class: estimate.motion as u32,
+        estimator: implementation.kind() as u32,
+        trace,
+        ..BallEstimate::default()
+    };
+    if estimate.is_final {
+        message.flags |= ESTIMATE_FINAL;
+    }
+    if let Some(catch) = &estimate.catch {
+        message.flags |= ESTIMATE_HAS_CATCH_POINT;
+        message.catch_point_in_world_m = catch.point_in_world.coords.into();
+        message.catch_time_nanos = nanos_after(catch.time_secs);
+        message.ball_velocity_at_catch_mps = catch.velocity_in_world.into();
+        // The gripper approaches along the path's tangent (V-E).
+        if let Some(direction) = catch.velocity_in_world.try_normalize(1e-9) {
+            message.approach_direction_in_world = direction.into();
+        }
+    }
+    if let Some(covariance) = &estimate.covariance {
+        // Valid only when the catch point's covariance is there too, if there is a catch point.
+        let catch_covariance = covariance.catch_point_m2;
+        if estimate.catch.is_none() || catch_covariance.is_some() {
+            message.flags |= ESTIMATE_HAS_COVARIANCE;
+            for i in 0..6 {
+                for j in 0..6 {
+                    message.p0_v0_covariance[i][j] = covariance.p0_v0[(i, j)];
+                }
+            }
+            if let Some(c) = catch_covariance {
+                for i in 0..3 {
+                    for j in 0..3 {
+                        message.catch_point_covariance_m2[i][j] = c[(i, j)];
+                    }
+                }
+            }
+        }
+    }
+    message
+}
+
+impl Tracker {
+    /// A tracker running `implementation`.
+    pub fn new(
+        implementation: Implementation,
+        config: &ProcessConfig,
+    ) -> Result<Self, PaperConfigError> {
+        let stream = config.stream;
+        let extrapolation = ms_to_nanos(stream.max_pose_extrapolation_ms).max(0) as u64;
+        Ok(Self {
+            config: stream,
+            camera: config.camera,
+            estimator: build(implementation, &config.estimators())?,
+            poses: PoseHistory::new(stream.pose_history_len, extrapolation),
+            phase: Phase::Idle,
+            last_ball_nanos: None,
+            throw_measurements: Vec::with_capacity(MEASUREMENT_CAPACITY),
+            scratch: Vec::with_capacity(MEASUREMENT_CAPACITY),
+            sequence: 0,
+        })
+    }
+
+    /// The implementation running.
+    pub fn implementation(&self) -> Implementation {
+        match self.estimator.kind() {
+            shared_types::messages::EstimatorKind::Paper => Implementation::Paper,
+            shared_types::messages::EstimatorKind::Linear => Implementation::Linear,
+            shared_types::messages::EstimatorKind::Ekf => Implementation::Ekf,
+        }
+    }
+
+    /// The estimator, for inspection.
+    pub fn estimator(&self) -> &dyn TrajectoryEstimator {
+        self.estimator.as_ref()
+    }
+
+    /// The time origin of the throw in progress (or just finished), if any.
+    pub fn throw_start_nanos(&self) -> Option<u64> {
+        match self.phase {
+            Phase::Idle => None,
+            Phase::Tracking { start_nanos } | Phase::Finished { start_nanos } => Some(start_nanos),
+        }
+    }
+
+    /// Takes a robot state's camera pose.
+    pub fn robot_state(&mut self, state: &RobotState) -> Result<(), StreamError> {
+        Ok(self.poses.push_state(state)?)
+    }
+
+    fn absence_nanos(&self) -> u64 {
+        ms_to_nanos(self.config.absence_ms).max(0) as u64
+    }
+
+    fn next_message(
+        &mut self,
+        estimate: &Estimate,
+        start_nanos: u64,
+        trace: Trace,
+    ) -> BallEstimate {
+        let message = estimate_message(
+            estimate,
+            self.implementation(),
+            start_nanos,
+            self.sequence,
+            trace,
+        );
+        self.sequence += 1;
+        message
+    }
+
+    /// Takes one detection; `now_nanos` is the time it is processed. The trace of the estimate
+    /// is the detection's: the caller marks [`Stage::Estimator`](shared_types::messages::Stage).
+    pub fn detection(
+        &mut self,
+        detection: &Detection,
+        now_nanos: u64,
+    ) -> Result<FrameOutput, StreamError> {
+        let frame = detection.frame_sequence;
+        let mid_nanos =
+            exposure_midpoint_nanos(detection.exposure_start_nanos, detection.exposure_end_nanos);
+        let absence = self.absence_nanos();
+        let absent_long = self
+            .last_ball_nanos
+            .is_none_or(|last| mid_nanos.saturating_sub(last) >= absence);
+        let mut output = FrameOutput::default();
+        let Some(circle) = detection.best() else {
+            if absent_long && self.phase != Phase::Idle {
+                if let Phase::Tracking { start_nanos } = self.phase {
+                    output.event = Some(ThrowEvent::Lost { start_nanos });
+                }
+                self.phase = Phase::Idle;
+            }
+            return Ok(output);
+        };
+        let start_nanos = match self.phase {
+            Phase::Finished { .. } if !absent_long => {
+                self.last_ball_nanos = Some(mid_nanos);
+                return Ok(output);
+            }
+            Phase::Tracking { start_nanos } if !absent_long => start_nanos,
+            _ => {
+                if let Phase::Tracking { start_nanos } = self.phase {
+                    output.event = Some(ThrowEvent::Lost { start_nanos });
+                }
+                self.estimator.reset();
+                self.throw_measurements.clear();
+                self.phase = Phase::Tracking {
+                    start_nanos: mid_nanos,
+                };
+                output.event = Some(ThrowEvent::Started {
+                    start_nanos: mid_nanos,
+                });
+                mid_nanos
+            }
+        };
+        self.last_ball_nanos = Some(mid_nanos);
+        if self
+            .throw_measurements
+            .last()
+            .is_some_and(|m| m.stamp_nanos >= mid_nanos)
+        {
+            // Already measured: taken over from the history while this frame waited.
+            return Ok(output);
+        }
+        let pose_nanos =
+            (mid_nanos as i64).saturating_add(ms_to_nanos(self.config.latency_offset_ms));
+        let world_from_camera = self
+            .poses
+            .pose_at(pose_nanos.max(0) as u64)
+            .map_err(|source| StreamError::NoPose { frame, source })?;
+        let measurement = Measurement {
+            time_secs: secs_since(mid_nanos, start_nanos),
+            image_xy: self
+                .camera
+                .normalise(Point2::new(circle.centre_x_px, circle.centre_y_px)),
+            radius_px: (circle.radius_px > 0.0).then_some(circle.radius_px),
+            world_from_camera,
+        };
+        let estimate = self
+            .estimator
+            .update(&[measurement], secs_since(now_nanos, start_nanos))
+            .map_err(|source| StreamError::Refused { frame, source })?;
+        let message = BallMeasurement {
+            frame_sequence: frame,
+            stamp_nanos: mid_nanos,
+            throw_start_nanos: start_nanos,
+            centre_x_px: circle.centre_x_px,
+            centre_y_px: circle.centre_y_px,
+            radius_px: circle.radius_px,
+            camera_position_in_world_m: world_from_camera.translation.vector.into(),
+            world_from_camera_rotation_xyzw: world_from_camera.rotation.coords.into(),
+            trace: detection.trace,
+        };
+        if self.throw_measurements.len() < MEASUREMENT_CAPACITY {
+            self.throw_measurements.push(message);
+        }
+        output.measurement = Some(message);
+        if let Some(estimate) = estimate {
+            if estimate.is_final {
+                self.phase = Phase::Finished { start_nanos };
+                output.event = Some(ThrowEvent::Finished { start_nanos });
+            }
+            output.estimate = Some(self.next_message(&estimate, start_nanos, detection.trace));
+        }
+        Ok(output)
+    }
+
+    /// Reads the measurement history of another estimator (a hot swap; see the module
+    /// documentation). Returns the rebuilt estimate when it took over a throw in progress at
+    /// `now_nanos`, `None` when there was nothing to take over.
+    pub fn adopt(
+        &mut self,
+        history: &[BallMeasurement],
+        now_nanos: u64,
+    ) -> Result<Option<BallEstimate>, StreamError> {
+        let current = self.throw_start_nanos();
+        // The newest throw that began before ours: ours (or one already taken over) is in the
+        // history too, once we publish.
+        let Some(group_start) = history
+            .iter()
+            .map(|m| m.throw_start_nanos)
+            .filter(|start| current.is_none_or(|c| *start < c))
+            .max()
+        else {
+            return Ok(None);
+        };
+        let mut merged: Vec<BallMeasurement> = history
+            .iter()
+            .filter(|m| m.throw_start_nanos == group_start)
+            .copied()
+            .collect();
+        merged.sort_by_key(|m| m.stamp_nanos);
+        merged.dedup_by_key(|m| m.stamp_nanos);
+        let Some(last) = merged.last().copied() else {
+            return Ok(None);
+        };
+        let absence = self.absence_nanos();
+        let in_progress = match current {
+            // Our throw began while theirs was going on: it is theirs, joined late.
+            Some(start) => start <= last.stamp_nanos.saturating_add(absence),
+            None => now_nanos.saturating_sub(last.stamp_nanos) < absence,
+        };
+        if !in_progress {
+            return Ok(None);
+        }
+        merged.extend(
+            self.throw_measurements
+                .iter()
+                .filter(|m| m.stamp_nanos > last.stamp_nanos)
+                .copied(),
+        );
+        merged.truncate(MEASUREMENT_CAPACITY);
+        self.scratch.clear();
+        for m in &merged {
+            let measurement = measurement_of(m, group_start, &self.camera).map_err(|source| {
+                StreamError::BadHistory {
+                    frame: m.frame_sequence,
+                    source,
+                }
+            })?;
+            self.scratch.push(measurement);
+        }
+        let newest = *merged.last().unwrap_or(&last);
+        let estimate = self
+            .estimator
+            .rebuild(&self.scratch, secs_since(now_nanos, group_start))
+            .map_err(|source| StreamError::Refused {
+                frame: newest.frame_sequence,
+                source,
+            })?;
+        self.throw_measurements.clear();
+        self.throw_measurements.extend_from_slice(&merged);
+        self.last_ball_nanos = Some(self.last_ball_nanos.unwrap_or(0).max(newest.stamp_nanos));
+        self.phase = if estimate.is_some_and(|e| e.is_final) {
+            Phase::Finished {
+                start_nanos: group_start,
+            }
+        } else {
+            Phase::Tracking {
+                start_nanos: group_start,
+            }
+        };
+        Ok(estimate.map(|e| self.next_message(&e, group_start, newest.trace)))
+    }
+}
