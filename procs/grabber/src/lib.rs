@@ -7,7 +7,12 @@
 //!   position, so any subscriber can check every byte it receives ([`TestPattern::verify`]);
 //!   like a camera's built-in test image, it exercises the whole path without optics;
 //! - `files`: a directory of PNG or PGM images ([`ImageSequence`]), e.g. real footage, so the
-//!   pipeline runs on images no renderer of ours made.
+//!   pipeline runs on images no renderer of ours made;
+//! - `sim`: the simulated camera, which renders each frame from the cell's ground truth over its
+//!   exposure ([`render`]), kept in a bounded ring of recent truth ([`sim::TruthRing`]).
+
+pub mod render;
+pub mod sim;
 
 use std::path::{Path, PathBuf};
 
