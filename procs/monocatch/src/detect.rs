@@ -20,6 +20,10 @@ pub struct DetectArgs {
     /// Print one JSON line per image.
     #[arg(long)]
     json: bool,
+    /// Also report the detection time per image (after decoding, detector already built),
+    /// as `detect_us` in JSON.
+    #[arg(long)]
+    time: bool,
 }
 
 /// Radii searched, in pixels, both ends included.
@@ -99,18 +103,34 @@ struct CircleJson {
 struct ImageJson<'a> {
     image: &'a str,
     circles: Vec<CircleJson>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    detect_us: Option<f64>,
 }
 
-fn search(path: &std::path::Path, config: &DetectorConfig) -> anyhow::Result<Vec<Circle>> {
+/// Searches the image at `path`; the detector is rebuilt only when the image size changes.
+/// Returns the circles and the time the search took.
+fn search(
+    path: &std::path::Path,
+    config: &DetectorConfig,
+    detector: &mut Option<((usize, usize), Detector)>,
+) -> anyhow::Result<(Vec<Circle>, std::time::Duration)> {
     let grey = image::open(path)
         .with_context(|| format!("cannot read {}", path.display()))?
         .into_luma8();
     let (width, height) = (grey.width() as usize, grey.height() as usize);
     let image = GreyImage::new(grey.as_raw(), width, height, width)
         .with_context(|| format!("{}", path.display()))?;
-    let mut detector =
-        Detector::new(config.clone(), width, height).context("building the detector")?;
-    Ok(detector.detect_full_frame(&image)?.to_vec())
+    let detector = match detector {
+        Some((size, built)) if *size == (width, height) => built,
+        _ => {
+            let built =
+                Detector::new(config.clone(), width, height).context("building the detector")?;
+            &mut detector.insert(((width, height), built)).1
+        }
+    };
+    let start = std::time::Instant::now();
+    let circles = detector.detect_full_frame(&image)?.to_vec();
+    Ok((circles, start.elapsed()))
 }
 
 /// Runs `monocatch detect`.
@@ -119,9 +139,10 @@ pub fn run(args: &DetectArgs) -> anyhow::Result<()> {
     config.validate().context("invalid --radius")?;
     let mut out = std::io::stdout().lock();
     let mut failed = 0usize;
+    let mut detector = None;
     for path in &args.images {
-        let circles = match search(path, &config) {
-            Ok(circles) => circles,
+        let (circles, took) = match search(path, &config, &mut detector) {
+            Ok(found) => found,
             Err(error) => {
                 eprintln!("error: {error:#}");
                 failed += 1;
@@ -141,10 +162,15 @@ pub fn run(args: &DetectArgs) -> anyhow::Result<()> {
                         score: c.score,
                     })
                     .collect(),
+                detect_us: args.time.then_some(took.as_secs_f64() * 1e6),
             };
             writeln!(out, "{}", serde_json::to_string(&line)?)?;
         } else {
-            writeln!(out, "{name}: {} circle(s)", circles.len())?;
+            write!(out, "{name}: {} circle(s)", circles.len())?;
+            if args.time {
+                write!(out, " in {:.1} µs", took.as_secs_f64() * 1e6)?;
+            }
+            writeln!(out)?;
             for c in &circles {
                 writeln!(
                     out,

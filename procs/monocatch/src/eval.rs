@@ -1,0 +1,190 @@
+//! `monocatch eval`: a catch campaign in the simulated cell (the paper's section VIII).
+//!
+//! In lockstep (the default) every throw runs the cell, the camera, the detector, the estimator
+//! and the controller libraries on one virtual clock in one thread ([`lockstep`]); throws are
+//! independent, so they run on as many threads as asked and the result is the same whatever
+//! their number. A throw is caught only when the cell's gripper says so.
+
+pub mod lockstep;
+pub mod summary;
+
+use std::path::PathBuf;
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use anyhow::Context;
+use clap::Args;
+use estimator::trajectory::Implementation;
+use indicatif::{ProgressBar, ProgressStyle};
+use world::{Scenario, ThrowClass, ThrowGenerator};
+
+use lockstep::{LockstepConfig, ThrowRecord, run_throw};
+use summary::Summary;
+
+/// Arguments of `monocatch eval`.
+#[derive(Debug, Args)]
+pub struct EvalArgs {
+    /// Scenario file (TOML); the built-in default reproduces the paper's set-up.
+    #[arg(long)]
+    scenario: Option<PathBuf>,
+    /// Number of throws.
+    #[arg(long, default_value_t = 30)]
+    throws: u64,
+    /// Index of the first throw in the scenario.
+    #[arg(long, default_value_t = 0)]
+    first: u64,
+    /// Only throws of this kind (flying, bouncing or rolling): the first `--throws` of them from
+    /// `--first` on, as the paper threw each kind in a series of its own.
+    #[arg(long)]
+    class: Option<ClassArg>,
+    /// Estimator implementation: paper, linear or ekf.
+    #[arg(long = "impl", default_value = "paper")]
+    implementation: Implementation,
+    /// Turn the estimator's statistical reliability test (paper V-C) off, to measure what it
+    /// gives.
+    #[arg(long)]
+    no_outlier_rejection: bool,
+    /// Threads running throws side by side (default: one per core).
+    #[arg(long)]
+    jobs: Option<usize>,
+    /// Also write every throw and the summary as JSON to this file.
+    #[arg(long)]
+    json: Option<PathBuf>,
+}
+
+/// A kind of throw on the command line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum ClassArg {
+    Flying,
+    Bouncing,
+    Rolling,
+}
+
+impl ClassArg {
+    fn class(self) -> ThrowClass {
+        match self {
+            Self::Flying => ThrowClass::Flying,
+            Self::Bouncing => ThrowClass::Bouncing,
+            Self::Rolling => ThrowClass::Rolling,
+        }
+    }
+}
+
+/// The indices of the throws to run: `count` from `first` on, only those of `class` if given.
+///
+/// # Errors
+/// A throw the scenario cannot make.
+fn select_throws(
+    scenario: &Scenario,
+    first: u64,
+    count: u64,
+    class: Option<ThrowClass>,
+) -> anyhow::Result<Vec<u64>> {
+    let Some(class) = class else {
+        return Ok((first..first + count).collect());
+    };
+    let generator = ThrowGenerator::new(scenario.clone()).context("the scenario")?;
+    let mut indices = Vec::with_capacity(count as usize);
+    let mut index = first;
+    while (indices.len() as u64) < count {
+        if generator
+            .throw(index)
+            .with_context(|| format!("throw {index}"))?
+            .class
+            == class
+        {
+            indices.push(index);
+        }
+        index += 1;
+    }
+    Ok(indices)
+}
+
+/// Runs the campaign and prints the summary.
+///
+/// # Errors
+/// A scenario that cannot be read, or a throw whose simulation fails.
+pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
+    let scenario = match &args.scenario {
+        Some(path) => Scenario::load(path).with_context(|| format!("{}", path.display()))?,
+        None => Scenario::default(),
+    };
+    let mut config = LockstepConfig::new(args.implementation);
+    if args.no_outlier_rejection {
+        config.estimator.paper.reliability.sigma_factor = f64::INFINITY;
+    }
+    let jobs = args
+        .jobs
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, usize::from))
+        .max(1);
+    let progress = ProgressBar::new(args.throws).with_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} throws, {msg} [{elapsed} < {eta}]")
+            .context("the progress bar's template")?,
+    );
+    let indices = select_throws(
+        &scenario,
+        args.first,
+        args.throws,
+        args.class.map(ClassArg::class),
+    )?;
+    let records = run_campaign(&scenario, &indices, &config, jobs, |r| {
+        progress.inc(1);
+        progress.set_message(format!("throw {} {}", r.index, r.outcome));
+    })?;
+    progress.finish_and_clear();
+
+    let summary = Summary::of(&records);
+    print!("{}", summary.table(args.implementation.name()));
+    if let Some(path) = &args.json {
+        let json = serde_json::json!({
+            "implementation": args.implementation.name(),
+            "outlier_rejection": !args.no_outlier_rejection,
+            "summary": summary,
+            "throws": records,
+        });
+        std::fs::write(path, serde_json::to_string_pretty(&json)? + "\n")
+            .with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    Ok(())
+}
+
+/// Runs the throws `indices` on `jobs` threads; the records come back in the order given.
+///
+/// # Errors
+/// The first throw that failed, naming it.
+pub fn run_campaign(
+    scenario: &Scenario,
+    indices: &[u64],
+    config: &LockstepConfig,
+    jobs: usize,
+    on_done: impl Fn(&ThrowRecord) + Sync,
+) -> anyhow::Result<Vec<ThrowRecord>> {
+    let next = AtomicUsize::new(0);
+    let results = Mutex::new(Vec::with_capacity(indices.len()));
+    std::thread::scope(|scope| {
+        for _ in 0..jobs.min(indices.len().max(1)) {
+            scope.spawn(|| {
+                while let Some(&index) = indices.get(next.fetch_add(1, Ordering::Relaxed)) {
+                    let result = run_throw(scenario, index, config)
+                        .with_context(|| format!("throw {index}"));
+                    if let Ok(record) = &result {
+                        on_done(record);
+                    }
+                    let failed = result.is_err();
+                    results
+                        .lock()
+                        .unwrap_or_else(std::sync::PoisonError::into_inner)
+                        .push((index, result));
+                    if failed {
+                        break;
+                    }
+                }
+            });
+        }
+    });
+    let mut results = results
+        .into_inner()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    results.sort_by_key(|(index, _)| indices.iter().position(|i| i == index));
+    results.into_iter().map(|(_, result)| result).collect()
+}

@@ -1,0 +1,529 @@
+//! One throw in lockstep: the simulated cell, the camera, the detector, the estimator and the
+//! controller stepped on one virtual clock in one thread, each through the library code its
+//! process runs, and packets, frames and messages handed over in memory with the latencies of
+//! the real pipeline.
+//!
+//! The order of one throw: the C4G handshake and a settling time with no ball, the release, then
+//! every 2 ms C4G cycle (packet → controller session → reply) and every camera frame (exposure,
+//! read-out, detection, estimation) until the cell's gripper has judged the throw and the arm has
+//! had time to come to rest. Only the cell's judgement decides the outcome; ground truth is read
+//! only to grade the estimates afterwards.
+
+use std::collections::VecDeque;
+
+use anyhow::Context;
+use controller::{C4gSession, Controller, ControllerConfig, SessionEvent};
+use detector::DetectorConfig;
+use detector::frames::FrameDetector;
+use estimator::stream::{ProcessConfig, Tracker};
+use estimator::trajectory::Implementation;
+use grabber::render::{FrameRequest, Renderer, Scene, SceneSample};
+use grabber::sim::TruthRing;
+use nalgebra::{Point3, Unit, UnitQuaternion, Vector3};
+use shared_types::c4g::INIT_PACKET_LEN;
+use shared_types::camera::CameraIntrinsics;
+use shared_types::kinematics::{ClikOptions, ClikTarget, JointVector, SmartSixOnTrack};
+use shared_types::messages::{
+    BallEstimate, CellEvent, Detection, FrameHeader, GripperAction, MotionClass, PixelFormat,
+    RobotState, Stage, ThrowOutcome,
+};
+use world::cell::{Cell, CellConfig};
+use world::{Scenario, ThrowClass};
+
+/// C4G cycle (ns).
+const CYCLE_NANOS: u64 = 2_000_000;
+/// The virtual clock's origin: any value works; a large one keeps stamps positive.
+const START_NANOS: u64 = 1_000_000_000;
+
+/// How the pipeline is modelled around the libraries.
+#[derive(Debug, Clone)]
+pub struct LockstepConfig {
+    /// The estimator implementation.
+    pub implementation: Implementation,
+    /// The estimator's configuration.
+    pub estimator: ProcessConfig,
+    /// The controller's configuration.
+    pub controller: ControllerConfig,
+    /// The detector's configuration.
+    pub detector: DetectorConfig,
+    /// The camera.
+    pub camera: CameraIntrinsics,
+    /// The rendered scene.
+    pub scene: Scene,
+    /// From the end of a frame's read-out to its detection being published (ns).
+    pub detection_latency_nanos: u64,
+    /// From a detection to the estimate it leads to (ns).
+    pub estimation_latency_nanos: u64,
+    /// From the start of the C4G exchange to the release (ns): handshake and settling.
+    pub settle_nanos: u64,
+    /// How long the run goes on after the gripper's judgement (ns): follow-through and rest.
+    pub after_outcome_nanos: u64,
+}
+
+impl LockstepConfig {
+    /// The defaults of the pipeline with `implementation`: latencies as measured on the processes
+    /// (detection well under 1 ms, one estimator update under 1 ms).
+    pub fn new(implementation: Implementation) -> Self {
+        Self {
+            implementation,
+            estimator: ProcessConfig::default(),
+            controller: ControllerConfig::default(),
+            detector: DetectorConfig::default(),
+            camera: CameraIntrinsics::default(),
+            scene: Scene::default(),
+            detection_latency_nanos: 1_000_000,
+            estimation_latency_nanos: 1_000_000,
+            settle_nanos: 400_000_000,
+            after_outcome_nanos: 600_000_000,
+        }
+    }
+}
+
+/// One estimate as the controller received it, graded against ground truth.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub struct EstimateGrade {
+    /// Seconds from receipt to the estimated catch time.
+    pub time_to_catch_s: f64,
+    /// Distance from the estimated catch point to the true ball at the estimated catch time (m).
+    pub catch_point_error_m: f64,
+    /// Whether it was final.
+    pub is_final: bool,
+}
+
+/// The record of one throw.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct ThrowRecord {
+    /// Index of the throw in the scenario.
+    pub index: u64,
+    /// The kind of throw the cell made.
+    pub class: &'static str,
+    /// The cell's judgement.
+    pub outcome: &'static str,
+    /// Whether the ball's path enters the reachable workspace.
+    pub reachable: bool,
+    /// The ball relative to the grasp centre when the fingers closed (m), if they did.
+    pub ball_in_gripper_m: Option<[f64; 3]>,
+    /// The ball's speed relative to the gripper then (m/s).
+    pub relative_speed_mps: Option<f64>,
+    /// The class the estimator recognised, from its last estimate.
+    pub estimated_class: Option<&'static str>,
+    /// Catch point error of the final estimate (m): see [`EstimateGrade`].
+    pub final_catch_point_error_m: Option<f64>,
+    /// Measurements used and rejected in the last estimate.
+    pub measurements_used: u32,
+    /// Measurements left out as outliers in the last estimate (paper V-C).
+    pub measurements_rejected: u32,
+    /// Frames taken from release to the judgement, and those with a ball detected.
+    pub frames: u32,
+    /// Frames with a ball detected.
+    pub frames_with_ball: u32,
+    /// Every estimate the controller received, graded.
+    pub estimates: Vec<EstimateGrade>,
+    /// Every time the C4G left open mode (a safety stop): seconds after release, and why.
+    pub drive_offs: Vec<(f64, String)>,
+}
+
+/// The name of a throw class, as in the records.
+pub fn class_name(class: ThrowClass) -> &'static str {
+    match class {
+        ThrowClass::Flying => "flying",
+        ThrowClass::Bouncing => "bouncing",
+        ThrowClass::Rolling => "rolling",
+    }
+}
+
+fn motion_class_name(class: MotionClass) -> &'static str {
+    match class {
+        MotionClass::Flying => "flying",
+        MotionClass::Bouncing => "bouncing",
+        MotionClass::Rolling => "rolling",
+    }
+}
+
+/// The name of an outcome, as in the records.
+pub fn outcome_name(outcome: ThrowOutcome) -> &'static str {
+    match outcome {
+        ThrowOutcome::Released => "released",
+        ThrowOutcome::Caught => "caught",
+        ThrowOutcome::OutOfReach => "out of reach",
+        ThrowOutcome::ClosedEarly => "closed early",
+        ThrowOutcome::ClosedLate => "closed late",
+        ThrowOutcome::OutsideVolume => "outside the capture volume",
+        ThrowOutcome::KnockedAway => "knocked away",
+        ThrowOutcome::TooFast => "too fast",
+        ThrowOutcome::NeverClosed => "never closed",
+    }
+}
+
+/// Runs throw `index` of `scenario` in lockstep.
+///
+/// # Errors
+/// When a stage cannot be built, or the cell refuses a step: the message names it.
+pub fn run_throw(
+    scenario: &Scenario,
+    index: u64,
+    config: &LockstepConfig,
+) -> anyhow::Result<ThrowRecord> {
+    let robot = SmartSixOnTrack::default();
+    let class = world::ThrowGenerator::new(scenario.clone())
+        .context("the scenario")?
+        .throw(index)
+        .with_context(|| format!("throw {index}"))?
+        .class;
+    let mut cell_config = CellConfig {
+        start_nanos: START_NANOS,
+        ..CellConfig::default()
+    };
+    let ready_joints = watch_pose(&robot, scenario, class, &cell_config.arm.initial_joints)?;
+    cell_config.arm.initial_joints = ready_joints;
+    let mut controller_config = config.controller;
+    controller_config.ready_joints = Some(ready_joints.into());
+    let mut cell = Cell::new(scenario.clone(), cell_config).context("building the cell")?;
+    let release_nanos = START_NANOS + config.settle_nanos;
+    cell.begin_throw(index, release_nanos)
+        .with_context(|| format!("throw {index}"))?;
+    let (throw, _) = cell.current_throw().context("the throw just begun")?;
+    let (reachable, trajectory) = (throw.passes_through_workspace(), throw.trajectory.clone());
+
+    let camera = config.camera;
+    let mut session = C4gSession::new();
+    let mut controller = Controller::new(controller_config, robot.clone(), camera)
+        .context("building the controller")?;
+    let mut tracker =
+        Tracker::new(config.implementation, &config.estimator).context("building the estimator")?;
+    let mut detector =
+        FrameDetector::new(config.detector.clone()).context("building the detector")?;
+    let mut renderer =
+        Renderer::new(camera, config.scene.clone()).context("building the renderer")?;
+
+    let frame_period = camera.frame_period_nanos();
+    let exposure_nanos = (camera.exposure_secs * 1e9).round() as u64;
+    let readout_nanos = (scenario.camera.readout_latency_s * 1e9).round() as u64;
+    let (width, height) = (camera.width_px, camera.height_px);
+    let mut pixels = vec![0u8; camera.frame_bytes()];
+    let mut ring = TruthRing::with_capacity(256);
+    ring.push(SceneSample::from_truth(cell.truth()).context("the cell's first truth")?);
+    let mut window = Vec::with_capacity(64);
+    let mut packet = vec![0u8; INIT_PACKET_LEN.max(2048)];
+    let mut reply = vec![0u8; INIT_PACKET_LEN.max(2048)];
+    // Messages on their way to the next stage, with the time they arrive; each stage's latency
+    // is constant, so each queue stays in time order.
+    let mut detections_in_flight: VecDeque<(u64, Detection)> = VecDeque::new();
+    let mut estimates_in_flight: VecDeque<(u64, BallEstimate)> = VecDeque::new();
+
+    let mut next_cycle = START_NANOS;
+    let mut cycle_count = 0u64;
+    let mut next_frame_start = START_NANOS;
+    let mut frame_sequence = 0u64;
+    let mut latest_estimate: Option<BallEstimate> = None;
+    let mut latest_detection: Option<Detection> = None;
+    let mut gripper = GripperAction::Open;
+    let mut judged: Option<CellEvent> = None;
+    let mut end_nanos =
+        release_nanos + (scenario.duration_s * 1e9) as u64 + config.after_outcome_nanos;
+    let mut record = ThrowRecord {
+        index,
+        class: class_name(class),
+        outcome: outcome_name(ThrowOutcome::NeverClosed),
+        reachable,
+        ball_in_gripper_m: None,
+        relative_speed_mps: None,
+        estimated_class: None,
+        final_catch_point_error_m: None,
+        measurements_used: 0,
+        measurements_rejected: 0,
+        frames: 0,
+        frames_with_ball: 0,
+        estimates: Vec::new(),
+        drive_offs: Vec::new(),
+    };
+
+    loop {
+        let frame_ready = next_frame_start + exposure_nanos + readout_nanos;
+        let now = [
+            next_cycle,
+            frame_ready,
+            detections_in_flight
+                .front()
+                .map_or(u64::MAX, |(due, _)| *due),
+            estimates_in_flight
+                .front()
+                .map_or(u64::MAX, |(due, _)| *due),
+        ]
+        .into_iter()
+        .min()
+        .unwrap_or(next_cycle);
+        if now >= end_nanos {
+            break;
+        }
+        let mut truth_error = None;
+        cell.advance_to_with(now, |truth| match SceneSample::from_truth(truth) {
+            Ok(sample) => ring.push(sample),
+            Err(error) => truth_error = Some(error),
+        })
+        .context("advancing the cell")?;
+        if let Some(error) = truth_error {
+            anyhow::bail!("the cell's truth cannot be rendered: {error}");
+        }
+        for event in cell.drain_events() {
+            let outcome = ThrowOutcome::try_from(event.outcome)?;
+            if outcome != ThrowOutcome::Released && judged.is_none() {
+                judged = Some(event);
+                end_nanos = end_nanos.min(now + config.after_outcome_nanos);
+            }
+        }
+
+        if now == next_cycle {
+            next_cycle += CYCLE_NANOS;
+            let len = cell
+                .c4g_packet(now, &mut packet)
+                .context("the C4G packet")?;
+            let reply_len = match session
+                .receive(&packet[..len], &mut reply)
+                .context("the controller's C4G session")?
+            {
+                SessionEvent::Answered { reply_len } => reply_len,
+                SessionEvent::Cycle { measured, .. } => {
+                    let command = controller.step(
+                        now,
+                        &measured,
+                        latest_estimate.as_ref(),
+                        latest_detection.as_ref(),
+                    );
+                    if command.gripper != gripper {
+                        gripper = command.gripper;
+                        cell.command_gripper(gripper, now)
+                            .context("commanding the gripper")?;
+                    }
+                    let world_from_camera = robot.world_from_camera(&measured.positions);
+                    let rotation: UnitQuaternion<f64> = world_from_camera.rotation;
+                    let state = RobotState {
+                        cycle: cycle_count,
+                        stamp_nanos: now,
+                        joint_positions: measured.positions.into(),
+                        joint_velocities: measured.velocities.into(),
+                        camera_position_in_world_m: world_from_camera.translation.vector.into(),
+                        world_from_camera_rotation_xyzw: rotation.coords.into(),
+                        trace: latest_estimate.map(|e| e.trace).unwrap_or_default(),
+                    };
+                    cycle_count += 1;
+                    // A state the estimator cannot use is its problem, as on the bus.
+                    let _ = tracker.robot_state(&state);
+                    session
+                        .reply(Some(&command.joints), &mut reply)
+                        .context("the controller's reply")?
+                }
+            };
+            // A refused reply is counted by the emulator, which drives off if it must.
+            let _ = cell.c4g_reply(&reply[..reply_len], now);
+        }
+
+        if now == frame_ready {
+            let request = FrameRequest {
+                sequence: frame_sequence,
+                exposure_start_nanos: next_frame_start,
+                exposure_end_nanos: next_frame_start + exposure_nanos,
+            };
+            next_frame_start += frame_period;
+            frame_sequence += 1;
+            ring.window(
+                request.exposure_start_nanos,
+                request.exposure_end_nanos,
+                &mut window,
+            )
+            .context("the truth of an exposure")?;
+            renderer
+                .render(&request, &window, width as usize, &mut pixels)
+                .context("rendering a frame")?;
+            let mut trace = shared_types::messages::Trace {
+                exposure_end_nanos: request.exposure_end_nanos,
+                ..Default::default()
+            };
+            trace.mark_emitted(Stage::Grabber, now);
+            trace.mark_received(Stage::Detector, now);
+            let header = FrameHeader {
+                sequence: request.sequence,
+                exposure_start_nanos: request.exposure_start_nanos,
+                exposure_end_nanos: request.exposure_end_nanos,
+                source_start_nanos: START_NANOS,
+                width,
+                height,
+                stride_bytes: width,
+                pixel_format: PixelFormat::Mono8 as u32,
+                trace,
+                ..FrameHeader::default()
+            };
+            let mut detection = Detection {
+                frame_sequence: header.sequence,
+                exposure_start_nanos: header.exposure_start_nanos,
+                exposure_end_nanos: header.exposure_end_nanos,
+                trace,
+                ..Detection::default()
+            };
+            detector
+                .detect(&header, &pixels, &mut detection)
+                .context("detecting")?;
+            let due = now + config.detection_latency_nanos;
+            detection.processing_nanos = config.detection_latency_nanos;
+            detection.trace.mark_emitted(Stage::Detector, due);
+            if request.exposure_start_nanos >= release_nanos && judged.is_none() {
+                record.frames += 1;
+                record.frames_with_ball += u32::from(detection.circle_count > 0);
+            }
+            detections_in_flight.push_back((due, detection));
+        }
+
+        while let Some(&(due, detection)) = detections_in_flight.front()
+            && due <= now
+        {
+            detections_in_flight.pop_front();
+            latest_detection = Some(detection);
+            if let Ok(output) = tracker.detection(&detection, due)
+                && let Some(mut estimate) = output.estimate
+            {
+                let at = due + config.estimation_latency_nanos;
+                estimate.trace.mark_received(Stage::Estimator, due);
+                estimate.trace.mark_emitted(Stage::Estimator, at);
+                estimates_in_flight.push_back((at, estimate));
+            }
+        }
+        while let Some(&(due, estimate)) = estimates_in_flight.front()
+            && due <= now
+        {
+            estimates_in_flight.pop_front();
+            latest_estimate = Some(estimate);
+            grade(&mut record, &estimate, due, release_nanos, &trajectory);
+        }
+    }
+
+    if let Some(event) = judged {
+        record.outcome = outcome_name(ThrowOutcome::try_from(event.outcome)?);
+        if matches!(
+            ThrowOutcome::try_from(event.outcome)?,
+            ThrowOutcome::Caught
+                | ThrowOutcome::ClosedEarly
+                | ThrowOutcome::ClosedLate
+                | ThrowOutcome::OutsideVolume
+                | ThrowOutcome::TooFast
+        ) {
+            record.ball_in_gripper_m = Some(event.ball_in_gripper_m);
+            record.relative_speed_mps = Some(event.relative_speed_mps);
+        }
+    } else if !reachable {
+        record.outcome = outcome_name(ThrowOutcome::OutOfReach);
+    }
+    record.drive_offs = cell
+        .emulator()
+        .drive_offs()
+        .iter()
+        .map(|d| {
+            let after_release_s = (d.at_nanos as i128 - release_nanos as i128) as f64 * 1e-9;
+            (after_release_s, d.reason.to_string())
+        })
+        .collect();
+    Ok(record)
+}
+
+/// The ready pose the operator sets before a throw of `class`: the camera where the arm's
+/// default pose puts it, its optical axis on the middle of the thrower's release region — the
+/// floor for a rolling throw, the heights of both airborne kinds for the others. The camera's
+/// field of view (19° × 14°) cannot hold a release from the floor and one from two metres at
+/// once, so the operator, as in the paper's campaign, knows whether the next throw rolls. This
+/// uses what the operator knows of the thrower, never the throw itself.
+fn watch_pose(
+    robot: &SmartSixOnTrack,
+    scenario: &Scenario,
+    class: ThrowClass,
+    default_joints: &JointVector,
+) -> anyhow::Result<JointVector> {
+    let middle = |range: &world::spread::UniformRange| 0.5 * (range.min + range.max);
+    let height_m = match class {
+        ThrowClass::Flying | ThrowClass::Bouncing => {
+            let (flying, bouncing) = (
+                &scenario.flying.release_height_m,
+                &scenario.bouncing.release_height_m,
+            );
+            0.5 * (flying.min.min(bouncing.min) + flying.max.max(bouncing.max))
+        }
+        ThrowClass::Rolling => scenario.floor_height_m + scenario.ball.radius_m.mean,
+    };
+    let watch = Vector3::new(
+        middle(&scenario.thrower.x_m),
+        middle(&scenario.thrower.y_m),
+        height_m,
+    );
+    let camera = robot.world_from_camera(default_joints).translation.vector;
+    let target = ClikTarget::CameraPositionAndAxis {
+        position_in_world: Point3::from(camera),
+        approach_in_world: Unit::new_normalize(watch - camera),
+    };
+    let solution = robot
+        .clik(&target, default_joints, &ClikOptions::default())
+        .map_err(|e| anyhow::anyhow!("no ready pose watching {watch:?}: {e}"))?;
+    Ok(solution.q)
+}
+
+/// Grades an estimate the controller received at `received_nanos` against ground truth.
+fn grade(
+    record: &mut ThrowRecord,
+    estimate: &BallEstimate,
+    received_nanos: u64,
+    release_nanos: u64,
+    trajectory: &world::Trajectory,
+) {
+    record.measurements_used = estimate.measurements_used;
+    record.measurements_rejected = estimate.measurements_rejected;
+    record.estimated_class = MotionClass::try_from(estimate.motion_class)
+        .ok()
+        .map(motion_class_name);
+    if !estimate.has_catch_point() {
+        return;
+    }
+    let since_release_s = (estimate.catch_time_nanos as i128 - release_nanos as i128) as f64 * 1e-9;
+    let Ok(truth) = trajectory.sample(since_release_s) else {
+        return;
+    };
+    let estimated = Point3::from(estimate.catch_point_in_world_m);
+    let error_m = (estimated.coords - truth.position_in_world).norm();
+    let time_to_catch_s =
+        (estimate.catch_time_nanos as i128 - received_nanos as i128) as f64 * 1e-9;
+    // The final estimate's error, or the latest one's while there is none.
+    if estimate.is_final() || !record.estimates.iter().any(|g| g.is_final) {
+        record.final_catch_point_error_m = Some(error_m);
+    }
+    record.estimates.push(EstimateGrade {
+        time_to_catch_s,
+        catch_point_error_m: error_m,
+        is_final: estimate.is_final(),
+    });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The first throw of `class` in the default scenario.
+    fn first_of(scenario: &Scenario, class: ThrowClass) -> u64 {
+        let generator = world::ThrowGenerator::new(scenario.clone()).expect("the scenario");
+        (0..)
+            .find(|&i| generator.throw(i).expect("a throw").class == class)
+            .expect("every class is thrown")
+    }
+
+    #[test]
+    fn a_lockstep_throw_is_seen_judged_by_the_cell_and_reproducible_bit_for_bit() {
+        let scenario = Scenario::default();
+        let index = first_of(&scenario, ThrowClass::Flying);
+        let config = LockstepConfig::new(Implementation::Paper);
+        let first = run_throw(&scenario, index, &config).expect("a throw");
+        // The camera saw the ball after its release, and the cell judged the throw.
+        assert!(first.frames_with_ball > 0, "{first:?}");
+        assert_ne!(first.outcome, outcome_name(ThrowOutcome::Released));
+        assert_eq!(first.class, "flying");
+        let again = run_throw(&scenario, index, &config).expect("the same throw");
+        assert_eq!(
+            serde_json::to_string(&first).expect("json"),
+            serde_json::to_string(&again).expect("json")
+        );
+    }
+}
