@@ -77,6 +77,11 @@ impl Process {
         }
     }
 
+    /// The process id.
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
     /// Waits for an output line that contains `needle` and returns it; panics after
     /// [`TIMEOUT`] or if the process ends first.
     pub fn wait_for_line(&mut self, needle: &str) -> String {

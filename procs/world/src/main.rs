@@ -24,6 +24,7 @@ use shared_types::clock::{monotonic_nanos, sleep_until_nanos};
 use shared_types::messages::{GripperAction, ThrowOutcome};
 use shared_types::realtime::{RealtimeSettings, enter_realtime};
 use shared_types::services::{CELL_EVENTS, DEFAULT_DOMAIN, GRIPPER, TRUTH};
+use shared_types::kinematics::JointVector;
 use world::cell::{Cell, CellConfig};
 use world::emulator::{DeadlinePolicy, EmulatorConfig, EmulatorPhase, ReplyEffect};
 use world::truth_log::{write_header, write_row};
@@ -70,6 +71,10 @@ struct Args {
     /// Lock all memory (mlockall).
     #[arg(long)]
     lock_memory: bool,
+    /// The arm's joints at start-up, `q1,…,q6` (rad) and the track (m): where the operator left
+    /// it, e.g. with the camera watching the thrower. Default: the arm model's.
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+    initial_joints: Option<Vec<f64>>,
 }
 
 /// Keeps a drive-off visible for a while before the C4G restarts (ns).
@@ -131,7 +136,7 @@ fn main() -> anyhow::Result<()> {
     });
     // The clock starts after every set-up step, so the loop begins on time.
     let start_nanos = monotonic_nanos();
-    let config = CellConfig {
+    let mut config = CellConfig {
         emulator: EmulatorConfig {
             policy: args.c4g_policy,
             ..EmulatorConfig::default()
@@ -139,6 +144,14 @@ fn main() -> anyhow::Result<()> {
         start_nanos,
         ..CellConfig::default()
     };
+    if let Some(joints) = &args.initial_joints {
+        anyhow::ensure!(
+            joints.len() == JointVector::zeros().len(),
+            "--initial-joints: {} values given, the arm and its track have 7 axes",
+            joints.len()
+        );
+        config.arm.initial_joints = JointVector::from_column_slice(joints);
+    }
     let mut cell = Cell::new(scenario, config)?;
     let step_nanos = cell.step_nanos();
     let cycle_nanos = cell.emulator().cycle_nanos();
