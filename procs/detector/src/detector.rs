@@ -131,6 +131,9 @@ pub enum DetectError {
     },
 }
 
+/// Full-resolution peaks kept from the confirmation of one coarse candidate.
+const CONFIRMED_PER_COARSE: usize = 3;
+
 /// The ball being followed: its last circle and rates of change, per nanosecond.
 #[derive(Debug, Clone, Copy)]
 struct Track {
@@ -181,7 +184,8 @@ impl Detector {
             .checked()?;
         let step = 1usize << config.pyramid_levels;
         let small_len = max_width.div_ceil(step) * max_height.div_ceil(step);
-        let confirmed_len = config.coarse_candidates.max(config.max_candidates);
+        let confirmed_len =
+            (CONFIRMED_PER_COARSE * config.coarse_candidates).max(config.max_candidates);
         Ok(Self {
             evaluation,
             max_width,
@@ -383,8 +387,7 @@ impl Detector {
                 r_hi,
                 self.config.alpha_min,
             );
-            let n = self.searcher.peaks.len().min(self.confirmed.capacity());
-            self.confirmed.extend_from_slice(&self.searcher.peaks[..n]);
+            self.keep_distinct_peaks();
         } else {
             self.search_pyramid(image, levels, r_lo, r_hi);
         }
@@ -443,9 +446,16 @@ impl Detector {
                 hi,
                 self.config.alpha_min,
             );
-            if let Some(&best) = self.searcher.peaks.first() {
-                self.confirmed.push(best);
-            }
+            // Clutter beside the ball can outscore it in the region; the verification of
+            // the sub-pixel step later tells them apart.
+            let room = self.confirmed.capacity() - self.confirmed.len();
+            let n = self
+                .searcher
+                .peaks
+                .len()
+                .min(CONFIRMED_PER_COARSE)
+                .min(room);
+            self.confirmed.extend_from_slice(&self.searcher.peaks[..n]);
         }
         // Confirmations come in coarse order; the full-resolution score decides.
         self.confirmed.sort_unstable_by(|a, b| {
@@ -471,10 +481,22 @@ impl Detector {
             window.radius_max_px,
             self.config.alpha_min,
         );
-        let n = self.searcher.peaks.len().min(self.confirmed.capacity());
-        self.confirmed.extend_from_slice(&self.searcher.peaks[..n]);
+        self.keep_distinct_peaks();
         self.finish();
         self.emit(image);
+    }
+
+    /// The searcher's best peaks that are distinct circles, into `confirmed`: suppressing
+    /// neighbours first keeps one ball's many near-duplicate peaks from filling the places
+    /// of the other candidates.
+    fn keep_distinct_peaks(&mut self) {
+        let capacity = self.confirmed.capacity();
+        suppress_non_maxima(
+            &self.searcher.peaks,
+            self.config.nms_radius_factor,
+            capacity,
+            &mut self.confirmed,
+        );
     }
 
     /// Non-maximum suppression of the confirmed peaks into `kept`, keeping spares for the
