@@ -53,6 +53,17 @@ pub struct ControllerConfig {
     pub rotation_task_weight_m: f64,
     /// Weight of track motion in the pseudo-inverse (above 1: the slow track moves less).
     pub track_weight: f64,
+    /// Largest acceleration commanded to the track (m/s²), below the robot model's if that is
+    /// higher. The heavy carriage's servo lags an accelerating target by about `a/ω²` (with
+    /// `ω ≈ 12 rad/s`, 14 mm at 2 m/s², twice that when the acceleration reverses), close to a
+    /// 20 mm following-error window; lowering this keeps the lag small but costs reach (the
+    /// closed-loop catches need the full 2 m/s²), so the default is the model's 2 m/s².
+    pub max_track_acceleration_mps2: f64,
+    /// Share of each arm joint's acceleration limit the controller commands, in (0, 1]. The
+    /// C4G's servo has no acceleration feed-forward and its drives saturate at the same limit, so
+    /// a target accelerating at the full limit leaves them nothing to catch up with: the lag
+    /// grows until the following-error check drives the arm off (seen when braking to rest).
+    pub joint_acceleration_share: f64,
     /// `a_max` of V-E (m/s²): norm of the camera acceleration the replanner may ask for.
     pub max_cartesian_acceleration_mps2: f64,
     /// `v_max` of V-E (m/s): norm of the camera velocity the replanner may ask for, and so the
@@ -126,6 +137,8 @@ impl Default for ControllerConfig {
             singular_region: 0.1,
             rotation_task_weight_m: 0.3,
             track_weight: 4.0,
+            max_track_acceleration_mps2: 1.8,
+            joint_acceleration_share: 0.9,
             max_cartesian_acceleration_mps2: 25.0,
             max_cartesian_velocity_mps: 0.5,
             baseline_length_m: 0.5,
@@ -168,6 +181,14 @@ pub enum ControllerConfigError {
     /// A value that must be positive is not.
     #[error("controller config: `{field}` is {value}, expected a positive number")]
     NotPositive {
+        /// The key.
+        field: &'static str,
+        /// Its value.
+        value: f64,
+    },
+    /// A share of a limit is not in (0, 1].
+    #[error("controller config: `{field}` is {value}, expected a share in (0, 1]")]
+    ShareOutOfRange {
         /// The key.
         field: &'static str,
         /// Its value.
@@ -228,6 +249,10 @@ impl ControllerConfig {
                 self.max_correction_angular_acceleration_rad_per_s2,
             ),
             ("track_weight", self.track_weight),
+            (
+                "max_track_acceleration_mps2",
+                self.max_track_acceleration_mps2,
+            ),
             (
                 "max_cartesian_acceleration_mps2",
                 self.max_cartesian_acceleration_mps2,
@@ -309,6 +334,12 @@ impl ControllerConfig {
                 value: self.floor_height_m,
             });
         }
+        if !(self.joint_acceleration_share > 0.0 && self.joint_acceleration_share <= 1.0) {
+            return Err(ControllerConfigError::ShareOutOfRange {
+                field: "joint_acceleration_share",
+                value: self.joint_acceleration_share,
+            });
+        }
         if self.gain_growth_threshold_px <= self.dead_zone_px {
             return Err(ControllerConfigError::ThresholdsOutOfOrder {
                 e_b1: self.dead_zone_px,
@@ -323,6 +354,20 @@ impl ControllerConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_acceleration_share_outside_zero_to_one_is_refused() {
+        for value in [0.0, 1.5, f64::NAN] {
+            let sut = ControllerConfig {
+                joint_acceleration_share: value,
+                ..ControllerConfig::default()
+            };
+            assert!(matches!(
+                sut.validate(),
+                Err(ControllerConfigError::ShareOutOfRange { .. })
+            ));
+        }
+    }
 
     #[test]
     fn empty_text_gives_the_paper_defaults() {

@@ -33,14 +33,23 @@
 //! high gains meet the joints' acceleration limits without overshooting; and the joint
 //! velocities come from eq. 24 solved within each cycle's limits (`saturation`), so one axis at
 //! its limit does not stop the camera.
+//!
+//! **Before the first estimate** the rotation follows the detections' line of sight
+//! (`bearing`): its measured rate is the feed-forward of eq. 21, not the prior's prediction.
+//!
+//! **Margins for the C4G's servo**, which saturates at the axes' limits and has no acceleration
+//! feed-forward: the joints are commanded within `joint_acceleration_share` of their limits and
+//! the track within `max_track_acceleration_mps2`, and a stop brakes at half of those.
 
 use crate::ball::{BallOrigin, BallPredictor, PredictedBall};
+use crate::bearing::BearingTracker;
 use crate::config::{ControllerConfig, ControllerConfigError};
 use crate::limits::{CommandLimiter, JointCommand};
 use crate::reference::{Baseline, FollowThrough, Reference};
 use crate::saturation::{ResolutionTuning, resolve_within};
 use crate::servo::{
-    BallRelativeMotion, RotationGains, align_optical_axis, rotation_velocity, translation_velocity,
+    BallRelativeMotion, RotationGains, align_optical_axis, rotation_velocity,
+    rotation_velocity_from_bearing, translation_velocity,
 };
 use crate::spline::{CartesianLimits, ReplannedPath};
 use nalgebra::{Matrix3, Point2, Vector2, Vector3, Vector6};
@@ -140,6 +149,7 @@ pub struct Controller {
     camera: CameraIntrinsics,
     limiter: CommandLimiter,
     predictor: BallPredictor,
+    bearing: BearingTracker,
     resolution: ResolutionTuning,
     gains: RotationGains,
     epoch_nanos: Option<u64>,
@@ -161,6 +171,11 @@ const RETURN_GAIN_PER_S: f64 = 5.0;
 /// Fraction of each axis' acceleration limit the return plans with, so its braking stays
 /// inside the limiter's.
 const RETURN_ACCELERATION_SHARE: f64 = 0.5;
+/// Fraction of each axis' acceleration limit a stop decelerates at. Braking at the full limit
+/// leaves the C4G's servo, which saturates at the same limit and has no acceleration
+/// feed-forward, behind its target until the following-error check drives the arm off (the
+/// slow track first: about `a/ω²` = 14 mm of a 20 mm window at 2 m/s²).
+const STOP_ACCELERATION_SHARE: f64 = 0.5;
 /// Distance to the ready pose (rad, track m) and speed below which the return is complete.
 const READY_TOLERANCE: f64 = 1e-3;
 
@@ -182,11 +197,20 @@ impl Controller {
     /// A controller for `robot` seeing through `camera`.
     pub fn new(
         config: ControllerConfig,
-        robot: SmartSixOnTrack,
+        mut robot: SmartSixOnTrack,
         camera: CameraIntrinsics,
     ) -> Result<Self, ControllerBuildError> {
         config.validate()?;
         robot.validate()?;
+        // The axes are commanded within a margin below their limits (config): the servo needs
+        // room above the target's acceleration to follow it.
+        robot.track.max_acceleration_m_per_s2 = robot
+            .track
+            .max_acceleration_m_per_s2
+            .min(config.max_track_acceleration_mps2);
+        for joint in &mut robot.joints {
+            joint.max_acceleration_rad_per_s2 *= config.joint_acceleration_share;
+        }
         for focal in [camera.focal_x_px, camera.focal_y_px] {
             if !(focal.is_finite() && focal > 0.0) {
                 return Err(ControllerBuildError::Camera(focal));
@@ -196,6 +220,7 @@ impl Controller {
         Ok(Self {
             limiter: CommandLimiter::new(&robot, config.cycle_secs),
             predictor: BallPredictor::new(model),
+            bearing: BearingTracker::default(),
             resolution: ResolutionTuning {
                 damping: config.pseudo_inverse_damping,
                 singular_damping: config.singular_damping,
@@ -237,7 +262,7 @@ impl Controller {
         self.command.as_ref()
     }
 
-    /// The robot model in use.
+    /// The robot model in use, its accelerations reduced to what the controller commands.
     pub fn robot(&self) -> &SmartSixOnTrack {
         &self.robot
     }
@@ -306,6 +331,17 @@ impl Controller {
         })
     }
 
+    /// The velocities one cycle closer to rest, each axis decelerating at
+    /// `STOP_ACCELERATION_SHARE` of its limit (the limiter still brakes harder before a position
+    /// limit).
+    fn braking_velocities(&self, velocities: &JointVector) -> JointVector {
+        let acceleration = self.robot.acceleration_max();
+        JointVector::from_fn(|i, _| {
+            let step = STOP_ACCELERATION_SHARE * acceleration[i] * self.config.cycle_secs;
+            velocities[i] - velocities[i].clamp(-step, step)
+        })
+    }
+
     /// Seconds since the first cycle of a CLOCK_MONOTONIC stamp (negative before it).
     fn secs(&self, stamp_nanos: u64) -> f64 {
         let epoch = self.epoch_nanos.unwrap_or(stamp_nanos);
@@ -329,6 +365,7 @@ impl Controller {
         let world_from_camera = self.robot.world_from_camera(&previous.positions);
         let camera_position = world_from_camera.translation.vector;
         let rotation: Matrix3<f64> = world_from_camera.rotation.to_rotation_matrix().into_inner();
+        self.bearing.record_orientation(t, &rotation);
 
         if let Some(detection) = latest_detection {
             self.ingest_detection(t, detection);
@@ -388,6 +425,10 @@ impl Controller {
             None if self.phase == Phase::Returning => {
                 let towards = self.return_velocities(&previous.positions);
                 self.limiter.limit(&previous, &towards)
+            }
+            None if matches!(self.phase, Phase::Stopping(_)) => {
+                let slower = self.braking_velocities(&previous.velocities);
+                self.limiter.limit(&previous, &slower)
             }
             None => self.limiter.limit(&previous, &JointVector::zeros()),
             Some((twist, secondary)) => {
@@ -490,6 +531,7 @@ impl Controller {
             .is_none_or(|seen| seen_secs - seen > self.config.ball_lost_secs);
         self.ball_seen_secs = Some(seen_secs);
         if self.throw.first_detection_secs.is_none() && self.phase == Phase::Idle && was_gone {
+            self.bearing.forget_ball();
             self.throw.first_detection_secs = Some(seen_secs);
             let prior_velocity = Vector3::from(self.config.prior_ball_velocity_mps);
             self.predictor.set_origin(BallOrigin {
@@ -511,6 +553,7 @@ impl Controller {
             });
             self.phase = Phase::Baseline;
         }
+        self.bearing.observe(seen_secs, &self.throw.last_s);
     }
 
     fn ingest_estimate(&mut self, t: f64, estimate: &BallEstimate) {
@@ -668,6 +711,9 @@ impl Controller {
                 // A rolling ball too is kept in view until the final estimate: levelled high
                 // above the floor, the camera's narrow field would lose it (V-D levels the camera
                 // for the catch, in `Catching`).
+                if let Some(omega) = self.bearing_rotation(t, rotation) {
+                    return rotation * omega;
+                }
                 let Some(ball) = self.predictor.predict(t) else {
                     return Vector3::zeros();
                 };
@@ -675,6 +721,29 @@ impl Controller {
             }
             Phase::Idle | Phase::Done | Phase::Stopping(_) | Phase::Returning => Vector3::zeros(),
         }
+    }
+
+    /// Before the first estimate, eq. 21 on the detections' line of sight (`bearing`): its
+    /// measured rate as the feed-forward and its extrapolation to `t` as the image error. `None`
+    /// once an estimate is in, or while the detections give no rate yet. Camera frame.
+    fn bearing_rotation(&self, t: f64, rotation: &Matrix3<f64>) -> Option<Vector3<f64>> {
+        if self.throw.last_estimate_secs.is_some() {
+            return None;
+        }
+        let bearing = self.bearing.predict(t)?;
+        let in_camera = rotation.transpose() * bearing.direction_in_world;
+        if in_camera.z <= 0.05 {
+            return None;
+        }
+        let s = Vector2::new(in_camera.x / in_camera.z, in_camera.y / in_camera.z);
+        let focal = 0.5 * (self.camera.focal_x_px + self.camera.focal_y_px);
+        let rate_in_camera = rotation.transpose() * bearing.rate_in_world;
+        Some(rotation_velocity_from_bearing(
+            &s,
+            focal,
+            &rate_in_camera,
+            &self.gains,
+        ))
     }
 
     /// Eq. 21 with the image error of the freshest measurement, or of the prediction when the

@@ -13,6 +13,8 @@
 //!   the ball–camera relative motion of VII-A / eq. 25;
 //! - [`ball`]: the ball predicted by the ballistic model (eq. 12–13) from the latest estimate, or
 //!   from the prior before the first;
+//! - [`bearing`]: the ball's line of sight and its rate measured from the detections, the
+//!   rotation's feed-forward before the first estimate;
 //! - [`limits`]: no command beyond the position, velocity and acceleration limits;
 //! - [`saturation`]: eq. 24 solved within each cycle's joint limits, so a saturated axis is
 //!   made up for by the others instead of stopping the camera;
@@ -23,6 +25,7 @@
 #![warn(missing_docs)]
 
 pub mod ball;
+pub mod bearing;
 pub mod config;
 pub mod controller;
 pub mod limits;

@@ -140,6 +140,40 @@ impl BallRelativeMotion {
     }
 }
 
+/// `ṡ* = K_so,eb2(e_s)·τ_eb1(e_s)` of eq. 21–23 in normalised units (1/s), the rate bounded by
+/// the braking speed of the module docs; `e_s = −s`.
+pub fn corrective_image_velocity(
+    s: &Vector2<f64>,
+    focal_px: f64,
+    gains: &RotationGains,
+) -> Vector2<f64> {
+    let error_px = -s * focal_px;
+    let outside = dead_zone(&error_px, gains.e_b1_px);
+    let correction = outside * scheduled_gain(&error_px, gains);
+    let braking_px_per_s = focal_px
+        * (2.0 * gains.max_correction_acceleration_rad_per_s2 * outside.norm() / focal_px).sqrt();
+    let correction = if correction.norm() > braking_px_per_s {
+        correction * (braking_px_per_s / correction.norm())
+    } else {
+        correction
+    };
+    correction / focal_px
+}
+
+/// Eq. 21 with the measured rate of the line of sight `ω_b` (camera frame, see `bearing`) as
+/// the feed-forward: `ω_c^c = L_so†·ṡ* + ω_b`. A camera turning at `ω_b` keeps the bearing, and
+/// so `s`, fixed; `ω_b` already holds the camera's translation and the ball's motion, which the
+/// model-based law of [`rotation_velocity`] predicts through `L̂_sp` and `ω̂_o`.
+pub fn rotation_velocity_from_bearing(
+    s: &Vector2<f64>,
+    focal_px: f64,
+    bearing_rate_in_camera: &Vector3<f64>,
+    gains: &RotationGains,
+) -> Vector3<f64> {
+    interaction_rotation_pseudo_inverse(s) * corrective_image_velocity(s, focal_px, gains)
+        + bearing_rate_in_camera
+}
+
 /// Eq. 21:
 /// `ω_c^c = L_so†·[K_so,eb2(e_s)·τ_eb1(e_s) − L̂_sp·(ṗ_c^c − ṗ̂_o^c + S(−p̂_o^c)·ω̂_o^c)] + ω̂_o^c`,
 /// with `e_s = −s`.
@@ -155,17 +189,7 @@ pub fn rotation_velocity(
     ball: &BallRelativeMotion,
     gains: &RotationGains,
 ) -> Vector3<f64> {
-    let error_px = -s * focal_px;
-    let outside = dead_zone(&error_px, gains.e_b1_px);
-    let correction = outside * scheduled_gain(&error_px, gains);
-    let braking_px_per_s = focal_px
-        * (2.0 * gains.max_correction_acceleration_rad_per_s2 * outside.norm() / focal_px).sqrt();
-    let correction = if correction.norm() > braking_px_per_s {
-        correction * (braking_px_per_s / correction.norm())
-    } else {
-        correction
-    };
-    let correction_normalised = correction / focal_px;
+    let correction_normalised = corrective_image_velocity(s, focal_px, gains);
     let depth = ball.position_in_camera.z.max(0.05);
     let l_sp = interaction_translation(s, depth);
     let relative = camera_velocity_in_camera - ball.velocity_in_camera
@@ -352,6 +376,22 @@ mod tests {
         let s_dot = interaction_translation(&s, p.z) * (camera_velocity - ball_velocity)
             + interaction_rotation(&s) * omega;
         assert_relative_eq!(s_dot, Vector2::zeros(), epsilon = 1e-12);
+    }
+
+    #[test]
+    fn bearing_feed_forward_keeps_a_turning_line_of_sight_still_in_the_image() {
+        // A bearing turning at ω_b about the camera; a camera turning at the commanded ω_c sees
+        // the bearing u_c = R_cᵀ·u move as u̇_c = (ω_b − ω_c) × u_c. Inside the dead zone, the
+        // projection of u_c must not move (finite differences).
+        let gains = paper_gains();
+        let s = Vector2::new(0.004, -0.003);
+        let u = Vector3::new(s.x, s.y, 1.0);
+        let rate = Vector3::new(0.9, -0.2, 0.1);
+        let omega = rotation_velocity_from_bearing(&s, 1550.0, &rate, &gains);
+        let dt = 1e-7;
+        let moved = u + (rate - omega).cross(&u) * dt;
+        let s_later = Vector2::new(moved.x / moved.z, moved.y / moved.z);
+        assert_relative_eq!((s_later - s) / dt, Vector2::zeros(), epsilon = 1e-9);
     }
 
     #[test]

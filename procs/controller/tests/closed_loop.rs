@@ -469,9 +469,10 @@ fn the_catch_survives_a_lagging_servo_with_a_cycle_of_delay() {
 }
 
 #[test]
-#[ignore = "not achieved yet: the ball stays nearly in view (4 of 90 frames out) but the grasp \
-            point misses by 4.8 cm; the catch after a bounce needs a steeper approach than the \
-            arm's accelerations give within the time left after the bounce"]
+#[ignore = "not achieved yet: the ball stays mostly in view (13 of 90 frames out) but the \
+            grasp point misses by 9 cm; the catch after a bounce needs a steeper approach than \
+            the arm's accelerations (commanded at 90 % of the joints' limits, 1.8 m/s² on the \
+            track) give within the time left after the bounce"]
 fn a_bouncing_throw_is_caught_after_its_bounce() {
     let (outcome, run) = single(
         bouncing(START_NANOS + 100_000_000),
@@ -483,9 +484,9 @@ fn a_bouncing_throw_is_caught_after_its_bounce() {
 }
 
 #[test]
-#[ignore = "not achieved yet: before the first estimate the rotation servo predicts the ball \
-            with the prior of a flying throw, so a rolling ball drifts out of the image during \
-            the baseline and the controller stops (BallLost)"]
+#[ignore = "not achieved yet: the detections' line of sight keeps the rolling ball in view \
+            until the first estimates, but while tracking the rotation servo loses it and the \
+            controller stops (BallLost) before the final estimate"]
 fn a_rolling_ball_meets_open_fingers_on_the_floor_with_the_camera_level() {
     let throw = rolling(START_NANOS + 100_000_000);
     // Waiting for a rolling ball, the camera looks down at the floor where it comes from.
