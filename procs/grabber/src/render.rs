@@ -306,17 +306,35 @@ impl Renderer {
                     chunk.copy_from_slice(&frame_noise.block((y * blocks_per_row + k) as u64));
                 }
             }
-            for x in 0..width {
-                let mut value = background[row + x];
-                if y >= b.y0 && y < b.y1 && x >= b.x0 && x < b.x1 {
-                    let i = row + x;
-                    value = value * (1.0 - self.coverage[i].min(1.0)) + self.radiance[i];
-                }
+            // The ball's columns on this row; outside them only background and noise.
+            let (ball_x0, ball_x1) = if y >= b.y0 && y < b.y1 {
+                (b.x0.min(width), b.x1.clamp(b.x0.min(width), width))
+            } else {
+                (width, width)
+            };
+            let background = &background[row..row + width];
+            let noise = &self.noise_row[..width];
+            quantise_run(
+                &mut out[..ball_x0],
+                &background[..ball_x0],
+                &noise[..ball_x0],
+                sd,
+            );
+            for x in ball_x0..ball_x1 {
+                let i = row + x;
+                let mut value =
+                    background[x] * (1.0 - self.coverage[i].min(1.0)) + self.radiance[i];
                 if sd > 0.0 {
-                    value += sd * self.noise_row[x];
+                    value += sd * noise[x];
                 }
-                out[x] = (value.clamp(0.0, 255.0) + 0.5) as u8;
+                out[x] = quantise(value);
             }
+            quantise_run(
+                &mut out[ball_x1..],
+                &background[ball_x1..],
+                &noise[ball_x1..],
+                sd,
+            );
         }
         Ok(())
     }
@@ -418,20 +436,27 @@ impl Renderer {
                 let face = corners[0].0;
                 let one_face = corners.iter().all(|c| c.0 == face);
                 for y in y0..y1 {
-                    let wy = (y - y0) as f32 * inv_step;
-                    let left = lerp(corners[0].1, corners[2].1, wy);
-                    let right = lerp(corners[1].1, corners[3].1, wy);
+                    if one_face {
+                        let wy = (y - y0) as f32 * inv_step;
+                        let left = lerp(corners[0].1, corners[2].1, wy);
+                        let right = lerp(corners[1].1, corners[3].1, wy);
+                        self.room.shade_run(
+                            face,
+                            left,
+                            right,
+                            inv_step,
+                            gain,
+                            depth,
+                            &mut self.background_mid[y * width + x0..y * width + x1],
+                        );
+                        continue;
+                    }
                     for x in x0..x1 {
-                        let (radiance, shadowed) = if one_face {
-                            let point = lerp(left, right, (x - x0) as f32 * inv_step);
-                            self.room.shade(face, point)
-                        } else {
-                            let hit = self
-                                .room
-                                .cast(origin, self.ray(&key.mid, x as f64, y as f64));
-                            (hit.radiance, hit.shadowed)
-                        };
-                        self.background_mid[y * width + x] = gain * (radiance + depth * shadowed);
+                        let hit = self
+                            .room
+                            .cast(origin, self.ray(&key.mid, x as f64, y as f64));
+                        self.background_mid[y * width + x] =
+                            gain * (hit.radiance + depth * hit.shadowed);
                     }
                 }
             }
@@ -482,17 +507,17 @@ impl Renderer {
                     let tau = (k as f64 + 0.5) / taps as f64;
                     // I_τ(x) ≈ I_mid(x − f(τ)): read the mid image back along the flow.
                     let (sx, sy) = (-(f0x + tau * dx), -(f0y + tau * dy));
+                    let shift = ColumnShift::new(tx, sx);
                     for y in ty..y_end {
                         let fy = (y as f64 + sy).clamp(0.0, (height - 1) as f64);
-                        let iy = fy.floor() as usize;
+                        let iy = fy as usize; // fy ≥ 0: truncation is the floor
                         let wy = (fy - iy as f64) as f32;
                         let iy1 = (iy + 1).min(height - 1);
                         accumulate_shifted_row(
                             &mut self.background_blurred[y * width + tx..y * width + x_end],
                             &source[iy * width..(iy + 1) * width],
                             &source[iy1 * width..(iy1 + 1) * width],
-                            tx,
-                            sx,
+                            shift,
                             wy,
                             weight,
                         );
@@ -607,21 +632,38 @@ fn ball_view(
     }
 }
 
+/// The horizontal part of a blur tap over a tile, the same for all its rows (so computed once):
+/// the tile's columns `x_start + j` read the mid image at `x_start + j + shift_x`.
+#[derive(Debug, Clone, Copy)]
+struct ColumnShift {
+    /// Column of the left neighbour of the tile's first pixel's sample.
+    first: isize,
+    /// Weight of the right neighbour.
+    wx: f32,
+}
+
+impl ColumnShift {
+    fn new(x_start: usize, shift_x: f64) -> Self {
+        let shift_floor = shift_x.floor();
+        Self {
+            first: x_start as isize + shift_floor as isize,
+            wx: (shift_x - shift_floor) as f32,
+        }
+    }
+}
+
 /// Adds `weight` times the bilinear sample of rows `row0`/`row1` (vertical weight `wy` on
-/// `row1`) at columns `x_start + j + shift_x` to `out[j]`, clamping at the image's sides.
+/// `row1`) at the columns of `shift` to `out[j]`, clamping at the image's sides.
 fn accumulate_shifted_row(
     out: &mut [f32],
     row0: &[f32],
     row1: &[f32],
-    x_start: usize,
-    shift_x: f64,
+    shift: ColumnShift,
     wy: f32,
     weight: f32,
 ) {
     let width = row0.len() as isize;
-    let shift_floor = shift_x.floor();
-    let wx = (shift_x - shift_floor) as f32;
-    let first = x_start as isize + shift_floor as isize; // column of out[0]'s left neighbour
+    let ColumnShift { first, wx } = shift;
     let (w00, w01) = ((1.0 - wx) * (1.0 - wy) * weight, wx * (1.0 - wy) * weight);
     let (w10, w11) = ((1.0 - wx) * wy * weight, wx * wy * weight);
     // Columns whose two neighbours both lie in the image, for the straight (vectorised) loop.
@@ -645,6 +687,26 @@ fn accumulate_shifted_row(
         let x = first + j as isize;
         let (a, b) = (clamped(x), clamped(x + 1));
         out[j] += w00 * row0[a] + w01 * row0[b] + w10 * row1[a] + w11 * row1[b];
+    }
+}
+
+/// A radiance (DN) rounded to 8 bits, clipped to [0, 255].
+#[inline]
+fn quantise(value: f32) -> u8 {
+    (value.clamp(0.0, 255.0) + 0.5) as u8
+}
+
+/// `out[x] = quantise(background[x] + sd·noise[x])` over a run of pixels without the ball, in a
+/// loop free of branches so that it vectorises.
+fn quantise_run(out: &mut [u8], background: &[f32], noise: &[f32], sd: f32) {
+    if sd > 0.0 {
+        for ((o, &v), &n) in out.iter_mut().zip(background).zip(noise) {
+            *o = quantise(v + sd * n);
+        }
+    } else {
+        for (o, &v) in out.iter_mut().zip(background) {
+            *o = quantise(v);
+        }
     }
 }
 

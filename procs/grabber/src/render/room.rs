@@ -38,6 +38,28 @@ impl Texture {
         let bottom = a[row + self.width] + wu * (a[row + self.width + 1] - a[row + self.width]);
         top + wv * (bottom - top)
     }
+
+    /// [`Texture::sample`] at four points, bit for bit.
+    #[inline]
+    fn sample4(&self, u_m: [f32; 4], v_m: [f32; 4]) -> [f32; 4] {
+        let (max_u, max_v) = ((self.width - 1) as f32, (self.height - 1) as f32);
+        let fu = u_m.map(|u| ((u - self.origin_u_m) * self.texels_per_m - 0.5).clamp(0.0, max_u));
+        let fv = v_m.map(|v| ((v - self.origin_v_m) * self.texels_per_m - 0.5).clamp(0.0, max_v));
+        // Clamped to the texture, so the conversions neither saturate nor differ from `as usize`.
+        let (last_u, last_v) = (self.width as i32 - 2, self.height as i32 - 2);
+        let iu = fu.map(|f| (f as i32).min(last_u));
+        let iv = fv.map(|f| (f as i32).min(last_v));
+        let wu: [f32; 4] = core::array::from_fn(|k| fu[k] - iu[k] as f32);
+        let wv: [f32; 4] = core::array::from_fn(|k| fv[k] - iv[k] as f32);
+        core::array::from_fn(|k| {
+            let row = iv[k] as usize * self.width + iu[k] as usize;
+            let top = &self.albedo[row..row + 2];
+            let bottom = &self.albedo[row + self.width..row + self.width + 2];
+            let top = top[0] + wu[k] * (top[1] - top[0]);
+            let bottom = bottom[0] + wu[k] * (bottom[1] - bottom[0]);
+            top + wv[k] * (bottom - top)
+        })
+    }
 }
 
 /// One face of the room: its texture, which world axes its (u, v) are, and its Lambert factor.
@@ -269,6 +291,69 @@ impl PaintedRoom {
         (albedo * (self.ambient + direct), -albedo * direct * band)
     }
 
+    /// Shades a run of pixels on one face into `out`, as `gain·(radiance + depth·shadowed)`
+    /// (see [`RoomHit`]): pixel `k` sees the point `left + w·(right − left)`, `w = k·w_step`.
+    ///
+    /// The same arithmetic as [`PaintedRoom::shade`] at each interpolated point, so the values
+    /// are bit for bit those of a per-pixel call; the face is looked up once per run, and only
+    /// the three coordinates the shading reads are interpolated.
+    #[inline]
+    #[allow(clippy::too_many_arguments)]
+    pub fn shade_run(
+        &self,
+        face: usize,
+        left: [f32; 3],
+        right: [f32; 3],
+        w_step: f32,
+        gain: f32,
+        depth: f32,
+        out: &mut [f32],
+    ) {
+        let face = &self.faces[face];
+        let (au, av) = (face.axis_u, face.axis_v);
+        let (u0, du) = (left[au], right[au] - left[au]);
+        let (v0, dv) = (left[av], right[av] - left[av]);
+        let (x0, dx) = (left[0], right[0] - left[0]);
+        let direct = self.direct * face.lambert;
+        let lit = self.ambient + direct;
+        let mut chunks = out.chunks_exact_mut(4);
+        let mut first = 0;
+        for chunk in &mut chunks {
+            // Four pixels in stages of equal arithmetic per lane, which the compiler vectorises;
+            // only the texel and table reads stay scalar.
+            let w: [f32; 4] = core::array::from_fn(|k| (first + k) as f32 * w_step);
+            let albedo = face
+                .texture
+                .sample4(w.map(|w| u0 + w * du), w.map(|w| v0 + w * dv));
+            let band = self.band_tabulated4(w.map(|w| x0 + w * dx));
+            for k in 0..4 {
+                chunk[k] = gain * (albedo[k] * lit + depth * (-albedo[k] * direct * band[k]));
+            }
+            first += 4;
+        }
+        for (k, value) in chunks.into_remainder().iter_mut().enumerate() {
+            let w = (first + k) as f32 * w_step;
+            let albedo = face.texture.sample(u0 + w * du, v0 + w * dv);
+            let band = self.band_tabulated(x0 + w * dx);
+            *value = gain * (albedo * lit + depth * (-albedo * direct * band));
+        }
+    }
+
+    /// [`PaintedRoom::band_tabulated`] at four abscissae.
+    #[inline]
+    fn band_tabulated4(&self, x_m: [f32; 4]) -> [f32; 4] {
+        let last = (self.band_table.len() - 2) as f32;
+        let f =
+            x_m.map(|x| ((x - self.min_m[0]) * (1.0 / BAND_TABLE_STEP_M as f32)).clamp(0.0, last));
+        // In [0, len − 2], so the conversion neither saturates nor differs from `as usize`.
+        let i = f.map(|f| f as i32);
+        let w: [f32; 4] = core::array::from_fn(|k| f[k] - i[k] as f32);
+        core::array::from_fn(|k| {
+            let pair = &self.band_table[i[k] as usize..i[k] as usize + 2];
+            pair[0] + w[k] * (pair[1] - pair[0])
+        })
+    }
+
     /// How deep inside a shadow band the world abscissa `x_m` lies: 0 outside every band, 1 in
     /// a band's core, a smooth ramp across the penumbra of width `softness`.
     #[inline]
@@ -409,6 +494,41 @@ fn paint_rect(
             let cover = (cover_v * overlap(tu, tu + texel, u_range[0], u_range[1])) as f32;
             let a = &mut albedo[j * width + i];
             *a += cover * (shade - *a);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_shaded_run_is_bit_for_bit_the_per_pixel_shading_of_the_interpolated_points() {
+        let scene = Scene {
+            shadow_bands: vec![ShadowBand {
+                x_min_m: 0.5,
+                x_max_m: 1.5,
+            }],
+            ..Scene::default()
+        };
+        let room = PaintedRoom::paint(&scene);
+        let (gain, depth, w_step) = (230.0f32, 0.4f32, 0.25f32);
+        // A run across the floor, one across a wall, each crossing the band's penumbra.
+        for (face, left, right) in [
+            (0, [0.3f32, -0.7, 0.0], [1.9f32, -0.2, 0.0]),
+            (2, [3.0f32, 1.1, 0.4], [3.0f32, -0.9, 1.7]),
+        ] {
+            let mut run = [0.0f32; 7];
+            room.shade_run(face, left, right, w_step, gain, depth, &mut run);
+            for (k, &value) in run.iter().enumerate() {
+                let w = k as f32 * w_step;
+                let point = core::array::from_fn(|c| left[c] + w * (right[c] - left[c]));
+                let (radiance, shadowed) = room.shade(face, point);
+                assert_eq!(
+                    value.to_bits(),
+                    (gain * (radiance + depth * shadowed)).to_bits()
+                );
+            }
         }
     }
 }
