@@ -173,7 +173,14 @@ impl Searcher {
 }
 
 /// Appends to `out` (up to `max` entries) the peaks of `sorted` (best first) that lie farther
-/// than `factor` times the larger radius from every peak already kept.
+/// than `factor` times the smaller radius from every peak already kept, or whose radius
+/// differs from it by more than that distance.
+///
+/// A near-duplicate of a kept circle (a centre a pixel or two off, a radius a pixel or two
+/// off) is suppressed; a circle of clearly different radius around about the same centre is
+/// not: the shading inside a sphere lit from above forms a smaller, often stronger, radial
+/// pattern than its rim, and must not hide the rim from the verification that tells them
+/// apart.
 pub(crate) fn suppress_non_maxima(sorted: &[Peak], factor: f64, max: usize, out: &mut Vec<Peak>) {
     for p in sorted {
         if out.len() >= max {
@@ -181,7 +188,8 @@ pub(crate) fn suppress_non_maxima(sorted: &[Peak], factor: f64, max: usize, out:
         }
         let clear = out.iter().all(|q| {
             let d = (p.x as f64 - q.x as f64).hypot(p.y as f64 - q.y as f64);
-            d > factor * p.radius.max(q.radius) as f64
+            let dr = (p.radius as f64 - q.radius as f64).abs();
+            d > factor * p.radius.min(q.radius) as f64 || dr > d.max(1.0) + 1.0
         });
         if clear {
             out.push(*p);
@@ -248,6 +256,23 @@ mod tests {
         };
         sut.search(Evaluation::Portable, &image, tiny, 3, 10, 0.0);
         assert!(sut.peaks.is_empty());
+    }
+
+    /// The stronger inner pattern of a shaded sphere (radius 8) must not hide its rim
+    /// (radius 17, two pixels off), while the inner pattern's own near-duplicate (radius 9,
+    /// one pixel off) goes.
+    #[test]
+    fn suppression_keeps_a_larger_concentric_circle_and_drops_near_duplicates() {
+        let p = |x, y, radius, score| Peak {
+            x,
+            y,
+            radius,
+            score,
+        };
+        let sorted = [p(50, 50, 8, 0.9), p(51, 50, 9, 0.85), p(52, 50, 17, 0.7)];
+        let mut out = Vec::new();
+        suppress_non_maxima(&sorted, 1.0, 3, &mut out);
+        assert_eq!(out, vec![sorted[0], sorted[2]]);
     }
 
     #[test]
