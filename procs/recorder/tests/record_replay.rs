@@ -375,6 +375,7 @@ fn a_replay_from_a_throw_publishes_exactly_the_records_of_its_services_from_ther
     );
     let (ok, lines) = replay.wait();
     assert!(ok, "the replay failed: {lines:?}");
+    wait_for_records(&out_dir, ServiceId::Detections, 35);
     recorder.signal(nix::sys::signal::Signal::SIGTERM);
     assert!(recorder.wait().0);
 

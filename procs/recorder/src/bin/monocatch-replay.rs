@@ -49,6 +49,10 @@ struct Args {
     /// Start at throw N (0 the first): a cell's release event, or a ball's first detection.
     #[arg(long)]
     throw: Option<usize>,
+    /// How long the publishers stay up after the last record (ms): a subscriber loses the
+    /// samples of a publisher that is gone, so a slow subscriber needs this to take the last ones.
+    #[arg(long, default_value_t = 1000)]
+    linger_ms: u64,
 }
 
 /// Publishes the records of one service.
@@ -229,6 +233,11 @@ fn main() -> anyhow::Result<()> {
             sink.publish(&record)?;
             *published.entry(record.service.name()).or_default() += 1;
         }
+    }
+    if !stop.load(Ordering::Relaxed) {
+        sleep_until_nanos(
+            monotonic_nanos().saturating_add(args.linger_ms.saturating_mul(1_000_000)),
+        );
     }
     println!(
         "{}",
