@@ -276,20 +276,7 @@ impl TrajectoryEstimator for LinearEstimator {
 
     fn predict(&self, time_secs: f64) -> Result<Prediction, PredictError> {
         let estimate = self.estimate.as_ref().ok_or(PredictError::NoEstimate)?;
-        if estimate.motion == MotionClass::Rolling
-            && let Some(rolling) = &estimate.rolling
-        {
-            return Ok(Prediction {
-                position_in_world: rolling.position_at(time_secs),
-                velocity_in_world: rolling.velocity_at(time_secs),
-            });
-        }
-        let launch = BallState::launch(estimate.p0_in_world, estimate.v0_in_world);
-        let state = self.model.state_at(&launch, time_secs)?;
-        Ok(Prediction {
-            position_in_world: state.position,
-            velocity_in_world: state.velocity,
-        })
+        estimate.predict_from(&self.model, &estimate.launch(), time_secs)
     }
 
     fn measurements(&self) -> &[Measurement] {

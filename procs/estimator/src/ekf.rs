@@ -470,23 +470,11 @@ impl TrajectoryEstimator for EkfEstimator {
 
     fn predict(&self, time_secs: f64) -> Result<Prediction, PredictError> {
         let estimate = self.estimate.as_ref().ok_or(PredictError::NoEstimate)?;
-        if estimate.motion == MotionClass::Rolling
-            && let Some(rolling) = &estimate.rolling
-        {
-            return Ok(Prediction {
-                position_in_world: rolling.position_at(time_secs),
-                velocity_in_world: rolling.velocity_at(time_secs),
-            });
-        }
         let start = match &self.filter {
             Some(f) if f.state.time_secs <= time_secs => f.state,
-            _ => BallState::launch(estimate.p0_in_world, estimate.v0_in_world),
+            _ => estimate.launch(),
         };
-        let state = self.model.state_at(&start, time_secs)?;
-        Ok(Prediction {
-            position_in_world: state.position,
-            velocity_in_world: state.velocity,
-        })
+        estimate.predict_from(&self.model, &start, time_secs)
     }
 
     fn measurements(&self) -> &[Measurement] {

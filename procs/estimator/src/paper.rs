@@ -180,6 +180,40 @@ pub struct Prediction {
     pub velocity_in_world: Vector3<f64>,
 }
 
+impl Estimate {
+    /// The ball at `p₀`, `v₀`, time `t₀`.
+    pub fn launch(&self) -> BallState {
+        BallState::launch(self.p0_in_world, self.v0_in_world)
+    }
+
+    /// The ball at `time_secs` (s since `t₀`): on the rolling path if the ball rolls, otherwise
+    /// integrated with `model` (eq. 12, 13) from `start`, a state of the estimated flight at or
+    /// before that time ([`Estimate::launch`], or a filter's current state).
+    ///
+    /// # Errors
+    /// When the flight cannot be integrated to that time.
+    pub fn predict_from(
+        &self,
+        model: &BallisticModel,
+        start: &BallState,
+        time_secs: f64,
+    ) -> Result<Prediction, PredictError> {
+        if self.motion == MotionClass::Rolling
+            && let Some(rolling) = &self.rolling
+        {
+            return Ok(Prediction {
+                position_in_world: rolling.position_at(time_secs),
+                velocity_in_world: rolling.velocity_at(time_secs),
+            });
+        }
+        let state = model.state_at(start, time_secs)?;
+        Ok(Prediction {
+            position_in_world: state.position,
+            velocity_in_world: state.velocity,
+        })
+    }
+}
+
 /// [`PaperEstimator::predict`] could not predict.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum PredictError {
@@ -388,20 +422,7 @@ impl PaperEstimator {
     /// integrated from `p₀`, `v₀` (eq. 12, 13; paper VII-A).
     pub fn predict(&self, time_secs: f64) -> Result<Prediction, PredictError> {
         let estimate = self.estimate.as_ref().ok_or(PredictError::NoEstimate)?;
-        if estimate.motion == MotionClass::Rolling
-            && let Some(rolling) = &estimate.rolling
-        {
-            return Ok(Prediction {
-                position_in_world: rolling.position_at(time_secs),
-                velocity_in_world: rolling.velocity_at(time_secs),
-            });
-        }
-        let launch = BallState::launch(estimate.p0_in_world, estimate.v0_in_world);
-        let state = self.model.state_at(&launch, time_secs)?;
-        Ok(Prediction {
-            position_in_world: state.position,
-            velocity_in_world: state.velocity,
-        })
+        estimate.predict_from(&self.model, &estimate.launch(), time_secs)
     }
 
     /// V-E on the current flight estimate: the best-conditioned reachable catch point along the
