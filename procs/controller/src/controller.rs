@@ -56,7 +56,9 @@ use nalgebra::{Matrix3, Point2, Vector2, Vector3, Vector6};
 use shared_types::camera::CameraIntrinsics;
 use shared_types::flight::BallisticModel;
 use shared_types::kinematics::{JointVector, SmartSixOnTrack};
-use shared_types::messages::{BallEstimate, Detection, GripperAction, MotionClass};
+use shared_types::messages::{
+    BallEstimate, Detection, GripperAction, MotionClass, RobotState, Trace,
+};
 
 /// The joints as the C4G measured them this cycle.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -65,6 +67,30 @@ pub struct MeasuredJoints {
     pub positions: JointVector,
     /// `q̇` (rad/s, track m/s).
     pub velocities: JointVector,
+}
+
+impl MeasuredJoints {
+    /// The robot state the controller publishes for these joints measured at `stamp_nanos` in
+    /// cycle `cycle`: the joints and the camera pose from the direct kinematics, with `trace`.
+    pub fn robot_state(
+        &self,
+        robot: &SmartSixOnTrack,
+        cycle: u64,
+        stamp_nanos: u64,
+        trace: Trace,
+    ) -> RobotState {
+        let pose = robot.world_from_camera(&self.positions);
+        let rotation = pose.rotation.coords;
+        RobotState {
+            cycle,
+            stamp_nanos,
+            joint_positions: self.positions.into(),
+            joint_velocities: self.velocities.into(),
+            camera_position_in_world_m: pose.translation.vector.into(),
+            world_from_camera_rotation_xyzw: [rotation.x, rotation.y, rotation.z, rotation.w],
+            trace,
+        }
+    }
 }
 
 /// Why the controller is stopping.

@@ -323,20 +323,10 @@ impl Loop {
         self.last_cycle_nanos = Some(received_nanos);
         self.stats
             .record_compute(sent_nanos.saturating_sub(received_nanos));
-        let pose = self.robot.world_from_camera(&measured.positions);
-        let rotation = pose.rotation.coords;
         let mut trace = self.estimate.map_or(Trace::default(), |e| e.trace);
         trace.mark_received(Stage::Controller, received_nanos);
         trace.mark_emitted(Stage::Controller, sent_nanos);
-        let state = RobotState {
-            cycle: self.cycle,
-            stamp_nanos: received_nanos,
-            joint_positions: measured.positions.into(),
-            joint_velocities: measured.velocities.into(),
-            camera_position_in_world_m: pose.translation.vector.into(),
-            world_from_camera_rotation_xyzw: [rotation.x, rotation.y, rotation.z, rotation.w],
-            trace,
-        };
+        let state = measured.robot_state(&self.robot, self.cycle, received_nanos, trace);
         if self.ports.robot_state.publish(&state).is_ok() {
             self.heartbeat.published += 1;
         }

@@ -19,13 +19,13 @@ use estimator::stream::{ProcessConfig, Tracker};
 use estimator::trajectory::Implementation;
 use grabber::render::{FrameRequest, Renderer, Scene, SceneSample};
 use grabber::sim::TruthRing;
-use nalgebra::{Point3, Unit, UnitQuaternion, Vector3};
+use nalgebra::{Point3, Unit, Vector3};
 use shared_types::c4g::INIT_PACKET_LEN;
 use shared_types::camera::CameraIntrinsics;
 use shared_types::kinematics::{ClikOptions, ClikTarget, JointVector, SmartSixOnTrack};
 use shared_types::messages::{
     BallEstimate, CellEvent, Detection, FrameHeader, GripperAction, MotionClass, PixelFormat,
-    RobotState, Stage, ThrowOutcome,
+    Stage, ThrowOutcome,
 };
 use world::cell::{Cell, CellConfig};
 use world::{Scenario, ThrowClass};
@@ -295,17 +295,10 @@ pub fn run_throw(
                         cell.command_gripper(gripper, now)
                             .context("commanding the gripper")?;
                     }
-                    let world_from_camera = robot.world_from_camera(&measured.positions);
-                    let rotation: UnitQuaternion<f64> = world_from_camera.rotation;
-                    let state = RobotState {
-                        cycle: cycle_count,
-                        stamp_nanos: now,
-                        joint_positions: measured.positions.into(),
-                        joint_velocities: measured.velocities.into(),
-                        camera_position_in_world_m: world_from_camera.translation.vector.into(),
-                        world_from_camera_rotation_xyzw: rotation.coords.into(),
-                        trace: latest_estimate.map(|e| e.trace).unwrap_or_default(),
-                    };
+                    let mut trace = latest_estimate.map(|e| e.trace).unwrap_or_default();
+                    trace.mark_received(Stage::Controller, now);
+                    trace.mark_emitted(Stage::Controller, now);
+                    let state = measured.robot_state(&robot, cycle_count, now, trace);
                     cycle_count += 1;
                     // A state the estimator cannot use is its problem, as on the bus.
                     let _ = tracker.robot_state(&state);
