@@ -18,7 +18,8 @@
 //!   sequence, then rounding to 8 bits with clipping.
 //!
 //! [`Renderer::render`] never allocates; a still camera's background is reused from frame to
-//! frame (it would render to the same values).
+//! frame (it would render to the same values). The per-pixel loops also have an AVX2 build,
+//! taken where the CPU has it, that renders the same bytes.
 
 mod ball;
 mod motion;
@@ -142,6 +143,10 @@ const MAX_BALL_INSTANTS: usize = 64;
 const BALL_PIXEL_BUDGET: usize = 1_200_000;
 /// Spacing of the rays cast through the image (px); between them exit points are interpolated.
 const CAST_STEP: usize = 4;
+/// Side of the square tiles over which the background blur takes one flow (px).
+const BLUR_TILE: usize = 32;
+/// A block whose corner rays leave through different faces.
+const MIXED_FACES: usize = usize::MAX;
 /// Taps of the background blur per pixel, at most (0.5 px apart until this cap).
 const MAX_BLUR_TAPS: usize = 32;
 
@@ -156,11 +161,20 @@ pub struct Renderer {
     background_blurred: Vec<f32>,
     /// Faces and exit points of the rays of every `CAST_STEP`-th pixel, both ways.
     cast_grid: Vec<(usize, [f32; 3])>,
+    /// The exit points interpolated to one pixel row at every grid column, per world axis.
+    edge_points: [Vec<f32>; 3],
+    /// The face all four corners of each block of a block row see, `MIXED_FACES` if they differ.
+    block_faces: Vec<usize>,
+    /// The point each pixel of a row sees, per world axis.
+    row_points: [Vec<f32>; 3],
     coverage: Vec<f32>,
     radiance: Vec<f32>,
     noise_row: Vec<f32>,
     background_key: Option<(BackgroundKey, bool)>,
     ball_bounds: Bounds,
+    /// Whether the CPU runs AVX2: the hot loops then take their AVX2 build, which gives the same
+    /// bits (Rust never fuses a multiply and an add on its own).
+    avx2: bool,
 }
 
 impl Renderer {
@@ -220,11 +234,19 @@ impl Renderer {
                 ((camera.width_px as usize).div_ceil(CAST_STEP) + 1)
                     * ((camera.height_px as usize).div_ceil(CAST_STEP) + 1)
             ],
+            edge_points: core::array::from_fn(|_| {
+                vec![0.0; (camera.width_px as usize).div_ceil(CAST_STEP) + 1]
+            }),
+            block_faces: vec![0; (camera.width_px as usize).div_ceil(CAST_STEP)],
+            row_points: core::array::from_fn(|_| {
+                vec![0.0; (camera.width_px as usize).div_ceil(CAST_STEP) * CAST_STEP]
+            }),
             coverage: vec![0.0; pixels],
             radiance: vec![0.0; pixels],
             noise_row: vec![0.0; camera.width_px as usize + 4],
             background_key: None,
             ball_bounds: Bounds::default(),
+            avx2: cpu_has_avx2(),
         })
     }
 
@@ -251,10 +273,6 @@ impl Renderer {
         pixels: &mut [u8],
     ) -> Result<(), RenderError> {
         self.validate(frame, samples, stride, pixels.len())?;
-        let (width, height) = (
-            self.camera.width_px as usize,
-            self.camera.height_px as usize,
-        );
         let (start, end) = (frame.exposure_start_nanos, frame.exposure_end_nanos);
         let mid_nanos = 0.5 * (start as f64 + end as f64);
         let lighting = &samples[samples
@@ -284,13 +302,55 @@ impl Renderer {
 
         self.render_ball(samples, start, end, illumination, shadow_depth);
 
+        let sd = lighting.sensor_noise_sd_dn.max(0.0) as f32;
+        self.compose(frame.sequence, blurred, sd, stride, pixels);
+        Ok(())
+    }
+
+    /// Writes the frame: background, ball and noise of every pixel, rounded to 8 bits.
+    fn compose(&mut self, sequence: u64, blurred: bool, sd: f32, stride: usize, pixels: &mut [u8]) {
+        #[cfg(target_arch = "x86_64")]
+        if self.avx2 {
+            // SAFETY: `avx2` is set only where the CPU was found to support AVX2.
+            unsafe { self.compose_avx2(sequence, blurred, sd, stride, pixels) };
+            return;
+        }
+        self.compose_portable(sequence, blurred, sd, stride, pixels);
+    }
+
+    /// [`Renderer::compose`] compiled for AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn compose_avx2(
+        &mut self,
+        sequence: u64,
+        blurred: bool,
+        sd: f32,
+        stride: usize,
+        pixels: &mut [u8],
+    ) {
+        self.compose_portable(sequence, blurred, sd, stride, pixels);
+    }
+
+    #[inline(always)]
+    fn compose_portable(
+        &mut self,
+        sequence: u64,
+        blurred: bool,
+        sd: f32,
+        stride: usize,
+        pixels: &mut [u8],
+    ) {
+        let (width, height) = (
+            self.camera.width_px as usize,
+            self.camera.height_px as usize,
+        );
         let background = if blurred {
             &self.background_blurred
         } else {
             &self.background_mid
         };
-        let sd = lighting.sensor_noise_sd_dn.max(0.0) as f32;
-        let frame_noise = self.noise.frame(frame.sequence);
+        let frame_noise = self.noise.frame(sequence);
         let blocks_per_row = width.div_ceil(4);
         let b = self.ball_bounds;
         for y in 0..height {
@@ -336,7 +396,6 @@ impl Renderer {
                 sd,
             );
         }
-        Ok(())
     }
 
     /// Checks what [`Renderer::render`] checks, without rendering: whether `samples` span the
@@ -373,18 +432,6 @@ impl Renderer {
         check_samples(samples, start, end)
     }
 
-    /// The world direction of the ray through pixel `(x, y)` seen from `pose`: `R·(X, Y, 1)`.
-    fn ray(&self, pose: &Isometry3<f64>, x: f64, y: f64) -> [f32; 3] {
-        let c = &self.camera;
-        let d = pose.rotation
-            * nalgebra::Vector3::new(
-                (x - c.principal_x_px) / c.focal_x_px,
-                (y - c.principal_y_px) / c.focal_y_px,
-                1.0,
-            );
-        [d.x as f32, d.y as f32, d.z as f32]
-    }
-
     /// Ray casts the room at mid-exposure: the radiance (DN) of every pixel.
     ///
     /// Rays are cast every `CAST_STEP` pixels both ways; inside a block whose four corner rays
@@ -392,73 +439,117 @@ impl Renderer {
     /// point is interpolated bilinearly — the plane's projective map is nearly affine over a few
     /// pixels — and only the texture is read per pixel. Blocks across a crease are cast per pixel.
     fn cast_background(&mut self, key: &BackgroundKey) {
-        let (width, height) = (
-            self.camera.width_px as usize,
-            self.camera.height_px as usize,
-        );
+        #[cfg(target_arch = "x86_64")]
+        if self.avx2 {
+            // SAFETY: `avx2` is set only where the CPU was found to support AVX2.
+            unsafe { self.cast_background_avx2(key) };
+            return;
+        }
+        self.cast_background_portable(key);
+    }
+
+    /// [`Renderer::cast_background`] compiled for AVX2: eight pixels per instruction.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn cast_background_avx2(&mut self, key: &BackgroundKey) {
+        self.cast_background_portable(key);
+    }
+
+    #[inline(always)]
+    fn cast_background_portable(&mut self, key: &BackgroundKey) {
+        let Self {
+            camera,
+            room,
+            background_mid,
+            cast_grid,
+            edge_points,
+            block_faces,
+            row_points,
+            scene,
+            ..
+        } = self;
+        let (width, height) = (camera.width_px as usize, camera.height_px as usize);
         let origin = key.mid.translation.vector.map(|v| v as f32);
         let origin = [origin.x, origin.y, origin.z];
-        let gain = (illumination_gain(key.illumination) * self.scene.full_scale_dn) as f32;
+        let gain = (illumination_gain(key.illumination) * scene.full_scale_dn) as f32;
         let depth = key.shadow_depth.clamp(0.0, 1.0) as f32;
         let grid_width = width.div_ceil(CAST_STEP) + 1;
         let grid_height = height.div_ceil(CAST_STEP) + 1;
         for j in 0..grid_height {
             for i in 0..grid_width {
-                let ray = self.ray(&key.mid, (i * CAST_STEP) as f64, (j * CAST_STEP) as f64);
-                self.cast_grid[j * grid_width + i] = self.room.exit(origin, ray);
+                let ray = camera_ray(
+                    camera,
+                    &key.mid,
+                    (i * CAST_STEP) as f64,
+                    (j * CAST_STEP) as f64,
+                );
+                cast_grid[j * grid_width + i] = room.exit(origin, ray);
             }
         }
         let inv_step = 1.0 / CAST_STEP as f32;
-        let lerp = |a: [f32; 3], b: [f32; 3], w: f32| {
-            [
-                a[0] + w * (b[0] - a[0]),
-                a[1] + w * (b[1] - a[1]),
-                a[2] + w * (b[2] - a[2]),
-            ]
-        };
-        for bj in 0..grid_height - 1 {
-            let (y0, y1) = (bj * CAST_STEP, ((bj + 1) * CAST_STEP).min(height));
-            if y0 >= height {
-                continue;
+        let blocks = grid_width - 1;
+        for y in 0..height {
+            let bj = y / CAST_STEP;
+            let (top, bottom) = (
+                &cast_grid[bj * grid_width..(bj + 1) * grid_width],
+                &cast_grid[(bj + 1) * grid_width..(bj + 2) * grid_width],
+            );
+            if y % CAST_STEP == 0 {
+                for (bi, face) in block_faces.iter_mut().enumerate() {
+                    let first = top[bi].0;
+                    let one_face = [top[bi + 1].0, bottom[bi].0, bottom[bi + 1].0]
+                        .iter()
+                        .all(|&f| f == first);
+                    *face = if one_face { first } else { MIXED_FACES };
+                }
             }
-            for bi in 0..grid_width - 1 {
-                let (x0, x1) = (bi * CAST_STEP, ((bi + 1) * CAST_STEP).min(width));
-                if x0 >= width {
-                    continue;
+            // The exit point at the row, down each grid column, then across each block; every
+            // axis in a loop of its own (wide instructions).
+            let wy = (y - bj * CAST_STEP) as f32 * inv_step;
+            for (axis, (edge, points)) in edge_points
+                .iter_mut()
+                .zip(row_points.iter_mut())
+                .enumerate()
+            {
+                for ((e, a), b) in edge.iter_mut().zip(top).zip(bottom) {
+                    *e = a.1[axis] + wy * (b.1[axis] - a.1[axis]);
                 }
-                let node = |i: usize, j: usize| self.cast_grid[j * grid_width + i];
-                let corners = [
-                    node(bi, bj),
-                    node(bi + 1, bj),
-                    node(bi, bj + 1),
-                    node(bi + 1, bj + 1),
-                ];
-                let face = corners[0].0;
-                let one_face = corners.iter().all(|c| c.0 == face);
-                for y in y0..y1 {
-                    if one_face {
-                        let wy = (y - y0) as f32 * inv_step;
-                        let left = lerp(corners[0].1, corners[2].1, wy);
-                        let right = lerp(corners[1].1, corners[3].1, wy);
-                        self.room.shade_run(
-                            face,
-                            left,
-                            right,
-                            inv_step,
-                            gain,
-                            depth,
-                            &mut self.background_mid[y * width + x0..y * width + x1],
-                        );
-                        continue;
-                    }
-                    for x in x0..x1 {
-                        let hit = self
-                            .room
-                            .cast(origin, self.ray(&key.mid, x as f64, y as f64));
-                        self.background_mid[y * width + x] =
-                            gain * (hit.radiance + depth * hit.shadowed);
+                for (bi, block) in points.chunks_exact_mut(CAST_STEP).take(blocks).enumerate() {
+                    let (left, right) = (edge[bi], edge[bi + 1]);
+                    for (k, p) in block.iter_mut().enumerate() {
+                        *p = left + (k as f32 * inv_step) * (right - left);
                     }
                 }
+            }
+            // Runs of blocks on one face are shaded in one pass; blocks across a crease per pixel.
+            let out = &mut background_mid[y * width..(y + 1) * width];
+            let mut bi = 0;
+            while bi < blocks {
+                let face = block_faces[bi];
+                let run_end = block_faces[bi..]
+                    .iter()
+                    .position(|&f| f != face)
+                    .map_or(blocks, |n| bi + n);
+                let pixels = bi * CAST_STEP..(run_end * CAST_STEP).min(width);
+                if face == MIXED_FACES {
+                    for x in pixels {
+                        let ray = camera_ray(camera, &key.mid, x as f64, y as f64);
+                        let hit = room.cast(origin, ray);
+                        out[x] = gain * (hit.radiance + depth * hit.shadowed);
+                    }
+                } else {
+                    let (au, av) = room.face_axes(face);
+                    room.shade_row(
+                        face,
+                        &row_points[au][pixels.clone()],
+                        &row_points[av][pixels.clone()],
+                        &row_points[0][pixels.clone()],
+                        gain,
+                        depth,
+                        &mut out[pixels],
+                    );
+                }
+                bi = run_end;
             }
         }
     }
@@ -471,8 +562,33 @@ impl Renderer {
     /// 0.5 px apart along the flow. Near a crease between floor and wall, where depth jumps,
     /// a tile's flow can differ from its pixels' by a fraction of the blur length.
     fn blur_background(&mut self, key: &BackgroundKey) {
-        const TILE: usize = 32;
-        let camera = &self.camera;
+        #[cfg(target_arch = "x86_64")]
+        if self.avx2 {
+            // SAFETY: `avx2` is set only where the CPU was found to support AVX2.
+            unsafe { self.blur_background_avx2(key) };
+            return;
+        }
+        self.blur_background_portable(key);
+    }
+
+    /// [`Renderer::blur_background`] compiled for AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn blur_background_avx2(&mut self, key: &BackgroundKey) {
+        self.blur_background_portable(key);
+    }
+
+    #[inline(always)]
+    fn blur_background_portable(&mut self, key: &BackgroundKey) {
+        let Self {
+            camera,
+            room,
+            background_mid: source,
+            background_blurred,
+            avx2,
+            ..
+        } = self;
+        let avx2 = *avx2;
         let (width, height) = (camera.width_px as usize, camera.height_px as usize);
         let project = |pose: &Isometry3<f64>, p: &[f32; 3]| {
             let q = pose.inverse_transform_point(&nalgebra::Point3::new(
@@ -486,16 +602,15 @@ impl Renderer {
                 camera.principal_y_px + camera.focal_y_px * q.y / z,
             )
         };
-        self.background_blurred.fill(0.0);
-        let source = &self.background_mid;
-        for ty in (0..height).step_by(TILE) {
-            let y_end = (ty + TILE).min(height);
-            for tx in (0..width).step_by(TILE) {
-                let x_end = (tx + TILE).min(width);
+        let origin = key.mid.translation.vector.map(|v| v as f32);
+        let origin = [origin.x, origin.y, origin.z];
+        for ty in (0..height).step_by(BLUR_TILE) {
+            let y_end = (ty + BLUR_TILE).min(height);
+            for tx in (0..width).step_by(BLUR_TILE) {
+                let x_end = (tx + BLUR_TILE).min(width);
                 let (px, py) = ((tx + x_end) / 2, (ty + y_end) / 2);
-                let origin = key.mid.translation.vector.map(|v| v as f32);
-                let ray = self.ray(&key.mid, px as f64, py as f64);
-                let (_, hit) = self.room.exit([origin.x, origin.y, origin.z], ray);
+                let ray = camera_ray(camera, &key.mid, px as f64, py as f64);
+                let (_, hit) = room.exit(origin, ray);
                 let (x0, y0) = project(&key.start, &hit);
                 let (x1, y1) = project(&key.end, &hit);
                 let (f0x, f0y) = (x0 - px as f64, y0 - py as f64);
@@ -503,25 +618,33 @@ impl Renderer {
                 let length = (dx * dx + dy * dy).sqrt();
                 let taps = ((length / 0.5).ceil() as usize + 1).min(MAX_BLUR_TAPS);
                 let weight = 1.0 / taps as f32;
-                for k in 0..taps {
+                // I_τ(x) ≈ I_mid(x − f(τ)): each tap reads the mid image back along the flow.
+                let mut shifts = [(ColumnShift { first: 0, wx: 0.0 }, 0.0); MAX_BLUR_TAPS];
+                for (k, tap) in shifts[..taps].iter_mut().enumerate() {
                     let tau = (k as f64 + 0.5) / taps as f64;
-                    // I_τ(x) ≈ I_mid(x − f(τ)): read the mid image back along the flow.
                     let (sx, sy) = (-(f0x + tau * dx), -(f0y + tau * dy));
-                    let shift = ColumnShift::new(tx, sx);
-                    for y in ty..y_end {
+                    *tap = (ColumnShift::new(tx, sx), sy);
+                }
+                // A tile row sums all its taps in a local buffer, stored once.
+                for y in ty..y_end {
+                    let mut sum = [0.0f32; BLUR_TILE];
+                    let sum = &mut sum[..x_end - tx];
+                    for &(shift, sy) in &shifts[..taps] {
                         let fy = (y as f64 + sy).clamp(0.0, (height - 1) as f64);
                         let iy = fy as usize; // fy ≥ 0: truncation is the floor
                         let wy = (fy - iy as f64) as f32;
                         let iy1 = (iy + 1).min(height - 1);
                         accumulate_shifted_row(
-                            &mut self.background_blurred[y * width + tx..y * width + x_end],
+                            sum,
                             &source[iy * width..(iy + 1) * width],
                             &source[iy1 * width..(iy1 + 1) * width],
                             shift,
                             wy,
                             weight,
+                            avx2,
                         );
                     }
+                    background_blurred[y * width + tx..y * width + x_end].copy_from_slice(sum);
                 }
             }
         }
@@ -606,6 +729,18 @@ impl Renderer {
     }
 }
 
+/// The world direction of the ray through pixel `(x, y)` of `camera` seen from `pose`:
+/// `R·(X, Y, 1)`.
+fn camera_ray(camera: &CameraIntrinsics, pose: &Isometry3<f64>, x: f64, y: f64) -> [f32; 3] {
+    let d = pose.rotation
+        * nalgebra::Vector3::new(
+            (x - camera.principal_x_px) / camera.focal_x_px,
+            (y - camera.principal_y_px) / camera.focal_y_px,
+            1.0,
+        );
+    [d.x as f32, d.y as f32, d.z as f32]
+}
+
 /// The ball as the camera sees it, lit: the shadow bands dim its direct light by where its
 /// centre is.
 fn ball_view(
@@ -654,6 +789,10 @@ impl ColumnShift {
 
 /// Adds `weight` times the bilinear sample of rows `row0`/`row1` (vertical weight `wy` on
 /// `row1`) at the columns of `shift` to `out[j]`, clamping at the image's sides.
+/// With `avx2` (the CPU supports it), whole tile rows take explicit AVX2 loads: the compiler
+/// would make the reads one column over from shuffles of the aligned ones.
+#[inline(always)]
+#[cfg_attr(not(target_arch = "x86_64"), allow(unused_variables))]
 fn accumulate_shifted_row(
     out: &mut [f32],
     row0: &[f32],
@@ -661,6 +800,7 @@ fn accumulate_shifted_row(
     shift: ColumnShift,
     wy: f32,
     weight: f32,
+    avx2: bool,
 ) {
     let width = row0.len() as isize;
     let ColumnShift { first, wx } = shift;
@@ -669,6 +809,27 @@ fn accumulate_shifted_row(
     // Columns whose two neighbours both lie in the image, for the straight (vectorised) loop.
     let lo = (-first).clamp(0, out.len() as isize) as usize;
     let hi = (width - 1 - first).clamp(lo as isize, out.len() as isize) as usize;
+    // A whole tile row inside the image, the common case: fixed lengths, so the loop is
+    // unrolled into a few wide instructions with no bounds checks.
+    if lo == 0 && hi == out.len() {
+        let s = first as usize;
+        if let (Ok(out), Some(a), Some(c)) = (
+            <&mut [f32; BLUR_TILE]>::try_from(&mut *out),
+            row0[s..].first_chunk::<{ BLUR_TILE + 1 }>(),
+            row1[s..].first_chunk::<{ BLUR_TILE + 1 }>(),
+        ) {
+            #[cfg(target_arch = "x86_64")]
+            if avx2 {
+                // SAFETY: the caller found that the CPU supports AVX2.
+                unsafe { accumulate_tile_row_avx2(out, a, c, [w00, w01, w10, w11]) };
+                return;
+            }
+            for j in 0..BLUR_TILE {
+                out[j] += w00 * a[j] + w01 * a[j + 1] + w10 * c[j] + w11 * c[j + 1];
+            }
+            return;
+        }
+    }
     if hi > lo {
         let s = (first + lo as isize) as usize;
         let n = hi - lo;
@@ -687,6 +848,51 @@ fn accumulate_shifted_row(
         let x = first + j as isize;
         let (a, b) = (clamped(x), clamped(x + 1));
         out[j] += w00 * row0[a] + w01 * row0[b] + w10 * row1[a] + w11 * row1[b];
+    }
+}
+
+/// Whether the CPU runs AVX2.
+fn cpu_has_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// `out[j] += w[0]·a[j] + w[1]·a[j + 1] + w[2]·c[j] + w[3]·c[j + 1]` over a tile row, eight
+/// columns per instruction, each operation rounded as in the scalar loop.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn accumulate_tile_row_avx2(
+    out: &mut [f32; BLUR_TILE],
+    a: &[f32; BLUR_TILE + 1],
+    c: &[f32; BLUR_TILE + 1],
+    w: [f32; 4],
+) {
+    use std::arch::x86_64::*;
+    let (w00, w01) = (_mm256_set1_ps(w[0]), _mm256_set1_ps(w[1]));
+    let (w10, w11) = (_mm256_set1_ps(w[2]), _mm256_set1_ps(w[3]));
+    for k in (0..BLUR_TILE).step_by(8) {
+        // SAFETY: lanes k..k + 8 of `out` and k..k + 9 of `a` and `c` lie in the arrays.
+        unsafe {
+            let o = out.as_mut_ptr().add(k);
+            let (a, c) = (a.as_ptr().add(k), c.as_ptr().add(k));
+            let sum = _mm256_add_ps(
+                _mm256_add_ps(
+                    _mm256_add_ps(
+                        _mm256_mul_ps(w00, _mm256_loadu_ps(a)),
+                        _mm256_mul_ps(w01, _mm256_loadu_ps(a.add(1))),
+                    ),
+                    _mm256_mul_ps(w10, _mm256_loadu_ps(c)),
+                ),
+                _mm256_mul_ps(w11, _mm256_loadu_ps(c.add(1))),
+            );
+            _mm256_storeu_ps(o, _mm256_add_ps(_mm256_loadu_ps(o), sum));
+        }
     }
 }
 
@@ -767,4 +973,64 @@ fn check_samples(samples: &[SceneSample], start: u64, end: u64) -> Result<(), Re
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Translation3, UnitQuaternion, Vector3};
+
+    /// A camera turning and sliding over the exposure, a ball crossing the view.
+    fn moving_samples() -> Vec<SceneSample> {
+        let looking_along_x = UnitQuaternion::from_matrix(&nalgebra::Matrix3::new(
+            0.0, 0.0, 1.0, //
+            -1.0, 0.0, 0.0, //
+            0.0, -1.0, 0.0,
+        ));
+        (0..=12)
+            .map(|k| {
+                let t = k as f64 * 0.25e-3;
+                let turn = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 2.0 * t);
+                let tilt = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 0.2 + 0.5 * t);
+                SceneSample {
+                    stamp_nanos: (t * 1e9).round() as u64,
+                    ball: Some(BallTruth {
+                        centre_in_world: Vector3::new(2.5 - 6.0 * t, 0.1, 1.3 + 2.0 * t),
+                        velocity_in_world: Vector3::new(-6.0, 0.0, 2.0),
+                        radius_m: 0.0425,
+                    }),
+                    world_from_camera: Isometry3::from_parts(
+                        Translation3::new(0.3 * t, 0.5 * t, 1.2),
+                        tilt * turn * looking_along_x,
+                    ),
+                    illumination: 0.9,
+                    shadow_depth: 0.3,
+                    sensor_noise_sd_dn: 2.0,
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_avx2_build_renders_the_bytes_of_the_portable_one() {
+        let camera = CameraIntrinsics::default();
+        let mut wide = Renderer::new(camera, Scene::default()).unwrap();
+        let mut portable = wide.clone();
+        portable.avx2 = false;
+        let request = FrameRequest {
+            sequence: 3,
+            exposure_start_nanos: 500_000,
+            exposure_end_nanos: 2_500_000,
+        };
+        let samples = moving_samples();
+        let width = camera.width_px as usize;
+        let mut frames = [
+            vec![0u8; camera.frame_bytes()],
+            vec![1u8; camera.frame_bytes()],
+        ];
+        for (renderer, pixels) in [&mut wide, &mut portable].into_iter().zip(&mut frames) {
+            renderer.render(&request, &samples, width, pixels).unwrap();
+        }
+        assert!(frames[0] == frames[1], "the two builds differ");
+    }
 }

@@ -39,26 +39,35 @@ impl Texture {
         top + wv * (bottom - top)
     }
 
-    /// [`Texture::sample`] at four points, bit for bit.
-    #[inline]
-    fn sample4(&self, u_m: [f32; 4], v_m: [f32; 4]) -> [f32; 4] {
+    /// [`Texture::sample`] at `N` points, bit for bit.
+    #[inline(always)]
+    fn sample_n<const N: usize>(&self, u_m: &[f32; N], v_m: &[f32; N]) -> [f32; N] {
         let (max_u, max_v) = ((self.width - 1) as f32, (self.height - 1) as f32);
-        let fu = u_m.map(|u| ((u - self.origin_u_m) * self.texels_per_m - 0.5).clamp(0.0, max_u));
-        let fv = v_m.map(|v| ((v - self.origin_v_m) * self.texels_per_m - 0.5).clamp(0.0, max_v));
         // Clamped to the texture, so the conversions neither saturate nor differ from `as usize`.
         let (last_u, last_v) = (self.width as i32 - 2, self.height as i32 - 2);
-        let iu = fu.map(|f| (f as i32).min(last_u));
-        let iv = fv.map(|f| (f as i32).min(last_v));
-        let wu: [f32; 4] = core::array::from_fn(|k| fu[k] - iu[k] as f32);
-        let wv: [f32; 4] = core::array::from_fn(|k| fv[k] - iv[k] as f32);
-        core::array::from_fn(|k| {
+        // Plain loops: `array::map` and `from_fn` are not always inlined, and would then run
+        // without the caller's vector instructions.
+        let (mut iu, mut iv) = ([0i32; N], [0i32; N]);
+        let (mut wu, mut wv) = ([0.0f32; N], [0.0f32; N]);
+        for k in 0..N {
+            let fu = ((u_m[k] - self.origin_u_m) * self.texels_per_m - 0.5).clamp(0.0, max_u);
+            let fv = ((v_m[k] - self.origin_v_m) * self.texels_per_m - 0.5).clamp(0.0, max_v);
+            iu[k] = (fu as i32).min(last_u);
+            iv[k] = (fv as i32).min(last_v);
+            wu[k] = fu - iu[k] as f32;
+            wv[k] = fv - iv[k] as f32;
+        }
+        let mut albedo = [0.0f32; N];
+        for k in 0..N {
+            let (wu, wv) = (wu[k], wv[k]);
             let row = iv[k] as usize * self.width + iu[k] as usize;
             let top = &self.albedo[row..row + 2];
             let bottom = &self.albedo[row + self.width..row + self.width + 2];
-            let top = top[0] + wu[k] * (top[1] - top[0]);
-            let bottom = bottom[0] + wu[k] * (bottom[1] - bottom[0]);
-            top + wv[k] * (bottom - top)
-        })
+            let top = top[0] + wu * (top[1] - top[0]);
+            let bottom = bottom[0] + wu * (bottom[1] - bottom[0]);
+            albedo[k] = top + wv * (bottom - top);
+        }
+        albedo
     }
 }
 
@@ -291,67 +300,207 @@ impl PaintedRoom {
         (albedo * (self.ambient + direct), -albedo * direct * band)
     }
 
-    /// Shades a run of pixels on one face into `out`, as `gain·(radiance + depth·shadowed)`
-    /// (see [`RoomHit`]): pixel `k` sees the point `left + w·(right − left)`, `w = k·w_step`.
-    ///
-    /// The same arithmetic as [`PaintedRoom::shade`] at each interpolated point, so the values
-    /// are bit for bit those of a per-pixel call; the face is looked up once per run, and only
-    /// the three coordinates the shading reads are interpolated.
+    /// Which world axes a face's texture coordinates (u, v) are.
     #[inline]
+    pub fn face_axes(&self, face: usize) -> (usize, usize) {
+        (self.faces[face].axis_u, self.faces[face].axis_v)
+    }
+
+    /// Shades a run of pixels on one face into `out`, as `gain·(radiance + depth·shadowed)`
+    /// (see [`RoomHit`]): pixel `k` sees the point of face coordinates `(u_m[k], v_m[k])`
+    /// (axes [`PaintedRoom::face_axes`]) and world abscissa `x_m[k]`.
+    ///
+    /// The same arithmetic as [`PaintedRoom::shade`] at each point, so the values are bit for
+    /// bit those of a per-pixel call; the face is looked up once per run.
+    #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    pub fn shade_run(
+    pub fn shade_row(
         &self,
         face: usize,
-        left: [f32; 3],
-        right: [f32; 3],
-        w_step: f32,
+        u_m: &[f32],
+        v_m: &[f32],
+        x_m: &[f32],
         gain: f32,
         depth: f32,
         out: &mut [f32],
     ) {
+        // Eight lanes: one AVX2 register of f32.
+        const LANES: usize = 8;
         let face = &self.faces[face];
-        let (au, av) = (face.axis_u, face.axis_v);
-        let (u0, du) = (left[au], right[au] - left[au]);
-        let (v0, dv) = (left[av], right[av] - left[av]);
-        let (x0, dx) = (left[0], right[0] - left[0]);
         let direct = self.direct * face.lambert;
         let lit = self.ambient + direct;
-        let mut chunks = out.chunks_exact_mut(4);
-        let mut first = 0;
-        for chunk in &mut chunks {
-            // Four pixels in stages of equal arithmetic per lane, which the compiler vectorises;
-            // only the texel and table reads stay scalar.
-            let w: [f32; 4] = core::array::from_fn(|k| (first + k) as f32 * w_step);
-            let albedo = face
-                .texture
-                .sample4(w.map(|w| u0 + w * du), w.map(|w| v0 + w * dv));
-            let band = self.band_tabulated4(w.map(|w| x0 + w * dx));
-            for k in 0..4 {
-                chunk[k] = gain * (albedo[k] * lit + depth * (-albedo[k] * direct * band[k]));
-            }
-            first += 4;
+        let n = out.len().min(u_m.len()).min(v_m.len()).min(x_m.len());
+        let (out, out_tail) = out[..n].as_chunks_mut::<LANES>();
+        let (u_m, u_tail) = u_m[..n].as_chunks::<LANES>();
+        let (v_m, v_tail) = v_m[..n].as_chunks::<LANES>();
+        let (x_m, x_tail) = x_m[..n].as_chunks::<LANES>();
+        #[cfg(target_arch = "x86_64")]
+        let wide_done = std::arch::is_x86_feature_detected!("avx2") && {
+            // SAFETY: the CPU supports AVX2.
+            unsafe { self.shade_chunks_avx2(face, u_m, v_m, x_m, gain, depth, out) };
+            true
+        };
+        #[cfg(not(target_arch = "x86_64"))]
+        let wide_done = false;
+        if !wide_done {
+            self.shade_chunks(face, u_m, v_m, x_m, gain, depth, out);
         }
-        for (k, value) in chunks.into_remainder().iter_mut().enumerate() {
-            let w = (first + k) as f32 * w_step;
-            let albedo = face.texture.sample(u0 + w * du, v0 + w * dv);
-            let band = self.band_tabulated(x0 + w * dx);
+        for (((value, &u), &v), &x) in out_tail.iter_mut().zip(u_tail).zip(v_tail).zip(x_tail) {
+            let albedo = face.texture.sample(u, v);
+            let band = self.band_tabulated(x);
             *value = gain * (albedo * lit + depth * (-albedo * direct * band));
         }
     }
 
-    /// [`PaintedRoom::band_tabulated`] at four abscissae.
-    #[inline]
-    fn band_tabulated4(&self, x_m: [f32; 4]) -> [f32; 4] {
+    /// The whole chunks of [`PaintedRoom::shade_row`], portably.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn shade_chunks<const N: usize>(
+        &self,
+        face: &Face,
+        u_m: &[[f32; N]],
+        v_m: &[[f32; N]],
+        x_m: &[[f32; N]],
+        gain: f32,
+        depth: f32,
+        out: &mut [[f32; N]],
+    ) {
+        let direct = self.direct * face.lambert;
+        let lit = self.ambient + direct;
+        for (((chunk, u), v), x) in out.iter_mut().zip(u_m).zip(v_m).zip(x_m) {
+            // Pixels in stages of equal arithmetic per lane, which the compiler vectorises;
+            // only the texel and table reads stay scalar.
+            let albedo = face.texture.sample_n(u, v);
+            let band = self.band_tabulated_n(x);
+            for k in 0..N {
+                chunk[k] = gain * (albedo[k] * lit + depth * (-albedo[k] * direct * band[k]));
+            }
+        }
+    }
+
+    /// [`PaintedRoom::shade_chunks`] with AVX2: eight lanes, the texel and table reads gathered.
+    /// Every operation is the scalar one, rounded alike (no fused multiply-adds), so the values
+    /// are the same bits.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    #[allow(clippy::too_many_arguments)]
+    fn shade_chunks_avx2(
+        &self,
+        face: &Face,
+        u_m: &[[f32; 8]],
+        v_m: &[[f32; 8]],
+        x_m: &[[f32; 8]],
+        gain: f32,
+        depth: f32,
+        out: &mut [[f32; 8]],
+    ) {
+        use std::arch::x86_64::*;
+        use wide::{clamp, lerp, to_i32};
+        let t = &face.texture;
+        let direct = self.direct * face.lambert;
+        let lit = self.ambient + direct;
+        let splat = _mm256_set1_ps;
+        let (origin_u, origin_v, texels_per_m) = (
+            splat(t.origin_u_m),
+            splat(t.origin_v_m),
+            splat(t.texels_per_m),
+        );
+        let (half, zero) = (splat(0.5), splat(0.0));
+        let (max_u, max_v) = (splat((t.width - 1) as f32), splat((t.height - 1) as f32));
+        let (last_u, last_v) = (
+            _mm256_set1_epi32(t.width as i32 - 2),
+            _mm256_set1_epi32(t.height as i32 - 2),
+        );
+        let (row_step, one) = (_mm256_set1_epi32(t.width as i32), _mm256_set1_epi32(1));
+        let (band_origin, band_scale) =
+            (splat(self.min_m[0]), splat(1.0 / BAND_TABLE_STEP_M as f32));
+        let band_last = splat((self.band_table.len() - 2) as f32);
+        let (lit, direct, gain, depth) = (splat(lit), splat(direct), splat(gain), splat(depth));
+        let sign = splat(-0.0);
+        for (((chunk, u), v), x) in out.iter_mut().zip(u_m).zip(v_m).zip(x_m) {
+            // SAFETY: each array holds the eight lanes read or written.
+            let (u, v, x) = unsafe {
+                (
+                    _mm256_loadu_ps(u.as_ptr()),
+                    _mm256_loadu_ps(v.as_ptr()),
+                    _mm256_loadu_ps(x.as_ptr()),
+                )
+            };
+            let fu = clamp(
+                _mm256_sub_ps(
+                    _mm256_mul_ps(_mm256_sub_ps(u, origin_u), texels_per_m),
+                    half,
+                ),
+                zero,
+                max_u,
+            );
+            let fv = clamp(
+                _mm256_sub_ps(
+                    _mm256_mul_ps(_mm256_sub_ps(v, origin_v), texels_per_m),
+                    half,
+                ),
+                zero,
+                max_v,
+            );
+            let iu = _mm256_min_epi32(to_i32(fu), last_u);
+            let iv = _mm256_min_epi32(to_i32(fv), last_v);
+            let wu = _mm256_sub_ps(fu, _mm256_cvtepi32_ps(iu));
+            let wv = _mm256_sub_ps(fv, _mm256_cvtepi32_ps(iv));
+            let row = _mm256_add_epi32(_mm256_mullo_epi32(iv, row_step), iu);
+            let below = _mm256_add_epi32(row, row_step);
+            let f = clamp(
+                _mm256_mul_ps(_mm256_sub_ps(x, band_origin), band_scale),
+                zero,
+                band_last,
+            );
+            let i = to_i32(f);
+            let w = _mm256_sub_ps(f, _mm256_cvtepi32_ps(i));
+            // SAFETY: iu ≤ width − 2 and iv ≤ height − 2 (clamped, and a NaN gives 0), so every
+            // texel index up to row + width + 1 lies in the texture; i ≤ len − 2 likewise in the
+            // band table.
+            let (a00, a01, a10, a11, b0, b1) = unsafe {
+                let albedo = t.albedo.as_ptr();
+                let table = self.band_table.as_ptr();
+                (
+                    _mm256_i32gather_ps::<4>(albedo, row),
+                    _mm256_i32gather_ps::<4>(albedo, _mm256_add_epi32(row, one)),
+                    _mm256_i32gather_ps::<4>(albedo, below),
+                    _mm256_i32gather_ps::<4>(albedo, _mm256_add_epi32(below, one)),
+                    _mm256_i32gather_ps::<4>(table, i),
+                    _mm256_i32gather_ps::<4>(table, _mm256_add_epi32(i, one)),
+                )
+            };
+            let albedo = lerp(lerp(a00, a01, wu), lerp(a10, a11, wu), wv);
+            let band = lerp(b0, b1, w);
+            // gain·(albedo·lit + depth·(−albedo·direct·band)), in the scalar code's order.
+            let shadowed = _mm256_mul_ps(_mm256_mul_ps(_mm256_xor_ps(albedo, sign), direct), band);
+            let value = _mm256_mul_ps(
+                gain,
+                _mm256_add_ps(_mm256_mul_ps(albedo, lit), _mm256_mul_ps(depth, shadowed)),
+            );
+            // SAFETY: `chunk` holds the eight lanes written.
+            unsafe { _mm256_storeu_ps(chunk.as_mut_ptr(), value) };
+        }
+    }
+
+    /// [`PaintedRoom::band_tabulated`] at `N` abscissae.
+    #[inline(always)]
+    fn band_tabulated_n<const N: usize>(&self, x_m: &[f32; N]) -> [f32; N] {
         let last = (self.band_table.len() - 2) as f32;
-        let f =
-            x_m.map(|x| ((x - self.min_m[0]) * (1.0 / BAND_TABLE_STEP_M as f32)).clamp(0.0, last));
         // In [0, len − 2], so the conversion neither saturates nor differs from `as usize`.
-        let i = f.map(|f| f as i32);
-        let w: [f32; 4] = core::array::from_fn(|k| f[k] - i[k] as f32);
-        core::array::from_fn(|k| {
+        let (mut i, mut w) = ([0i32; N], [0.0f32; N]);
+        for k in 0..N {
+            let f = ((x_m[k] - self.min_m[0]) * (1.0 / BAND_TABLE_STEP_M as f32)).clamp(0.0, last);
+            i[k] = f as i32;
+            w[k] = f - i[k] as f32;
+        }
+        let mut band = [0.0f32; N];
+        for k in 0..N {
+            let w = w[k];
             let pair = &self.band_table[i[k] as usize..i[k] as usize + 2];
-            pair[0] + w[k] * (pair[1] - pair[0])
-        })
+            band[k] = pair[0] + w * (pair[1] - pair[0]);
+        }
+        band
     }
 
     /// How deep inside a shadow band the world abscissa `x_m` lies: 0 outside every band, 1 in
@@ -366,6 +515,35 @@ impl PaintedRoom {
             inside = inside.max(rise.min(fall));
         }
         inside
+    }
+}
+
+/// Lane-wise AVX2 forms of the scalar steps of the shading, each bit for bit the scalar one.
+#[cfg(target_arch = "x86_64")]
+mod wide {
+    use std::arch::x86_64::*;
+
+    /// `x.clamp(lo, hi)`; a NaN stays NaN, as with `f32::clamp`.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    pub fn clamp(x: __m256, lo: __m256, hi: __m256) -> __m256 {
+        let x = _mm256_blendv_ps(x, lo, _mm256_cmp_ps::<_CMP_LT_OQ>(x, lo));
+        _mm256_blendv_ps(x, hi, _mm256_cmp_ps::<_CMP_GT_OQ>(x, hi))
+    }
+
+    /// `x as i32` for `x` in `[0, 2³¹)` or NaN (0, as `as` gives).
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    pub fn to_i32(x: __m256) -> __m256i {
+        let ordered = _mm256_castps_si256(_mm256_cmp_ps::<_CMP_ORD_Q>(x, x));
+        _mm256_and_si256(_mm256_cvttps_epi32(x), ordered)
+    }
+
+    /// `a + w·(b − a)`, each step rounded as in the scalar code.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    pub fn lerp(a: __m256, b: __m256, w: __m256) -> __m256 {
+        _mm256_add_ps(a, _mm256_mul_ps(w, _mm256_sub_ps(b, a)))
     }
 }
 
@@ -503,7 +681,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn a_shaded_run_is_bit_for_bit_the_per_pixel_shading_of_the_interpolated_points() {
+    fn a_shaded_row_is_bit_for_bit_the_per_pixel_shading_of_its_points() {
         let scene = Scene {
             shadow_bands: vec![ShadowBand {
                 x_min_m: 0.5,
@@ -512,22 +690,42 @@ mod tests {
             ..Scene::default()
         };
         let room = PaintedRoom::paint(&scene);
-        let (gain, depth, w_step) = (230.0f32, 0.4f32, 0.25f32);
-        // A run across the floor, one across a wall, each crossing the band's penumbra.
+        let (gain, depth) = (230.0f32, 0.4f32);
+        // A run across the floor, one across a wall, each crossing the band's penumbra; 19
+        // pixels take both the wide and the one-by-one path.
         for (face, left, right) in [
             (0, [0.3f32, -0.7, 0.0], [1.9f32, -0.2, 0.0]),
             (2, [3.0f32, 1.1, 0.4], [3.0f32, -0.9, 1.7]),
         ] {
-            let mut run = [0.0f32; 7];
-            room.shade_run(face, left, right, w_step, gain, depth, &mut run);
-            for (k, &value) in run.iter().enumerate() {
-                let w = k as f32 * w_step;
-                let point = core::array::from_fn(|c| left[c] + w * (right[c] - left[c]));
-                let (radiance, shadowed) = room.shade(face, point);
-                assert_eq!(
-                    value.to_bits(),
-                    (gain * (radiance + depth * shadowed)).to_bits()
-                );
+            let points: Vec<[f32; 3]> = (0..19)
+                .map(|k| {
+                    let w = k as f32 / 18.0;
+                    core::array::from_fn(|c| left[c] + w * (right[c] - left[c]))
+                })
+                .collect();
+            let (au, av) = room.face_axes(face);
+            let coordinate = |axis: usize| points.iter().map(|p| p[axis]).collect::<Vec<_>>();
+            let (u, v, x) = (coordinate(au), coordinate(av), coordinate(0));
+            let mut row = [0.0f32; 19];
+            room.shade_row(face, &u, &v, &x, gain, depth, &mut row);
+            // The portable chunks too, where the row above took the AVX2 ones.
+            let mut portable = [[0.0f32; 8]; 2];
+            room.shade_chunks(
+                &room.faces[face],
+                u[..16].as_chunks().0,
+                v[..16].as_chunks().0,
+                x[..16].as_chunks().0,
+                gain,
+                depth,
+                &mut portable,
+            );
+            for (k, (value, point)) in row.iter().zip(&points).enumerate() {
+                let (radiance, shadowed) = room.shade(face, *point);
+                let expected = (gain * (radiance + depth * shadowed)).to_bits();
+                assert_eq!(value.to_bits(), expected, "pixel {k}");
+                if k < 16 {
+                    assert_eq!(portable[k / 8][k % 8].to_bits(), expected, "pixel {k}");
+                }
             }
         }
     }
