@@ -77,6 +77,10 @@ pub struct WindowConfig {
     /// Least travel of the centre the window allows around the prediction, in pixels; the
     /// window grows when the side above would leave less. Default 3.
     pub min_centre_slack_px: usize,
+    /// α_min inside the window. Default 0.4, below the full frame's: the window already
+    /// says where the ball is and how large, and the sub-pixel verification still requires
+    /// a circular edge, so a ball whose shaded side or noise lowers its affinity is kept.
+    pub alpha_min: f32,
 }
 
 impl Default for WindowConfig {
@@ -86,6 +90,7 @@ impl Default for WindowConfig {
             side_per_diameter: 1.6,
             radius_margin_px: 2,
             min_centre_slack_px: 3,
+            alpha_min: 0.4,
         }
     }
 }
@@ -212,6 +217,7 @@ impl DetectorConfig {
         for (name, value) in [
             ("alpha_min", self.alpha_min),
             ("alpha_min_coarse", self.alpha_min_coarse),
+            ("window.alpha_min", self.window.alpha_min),
         ] {
             if !(0.0..=1.0).contains(&value) {
                 return Err(ConfigError::Threshold { name, value });

@@ -162,6 +162,9 @@ pub struct Detector {
     /// The pixels the last search covered.
     searched: Region,
     track: Option<Track>,
+    /// Radius of the ball when the window last lost it: the full-frame searches that follow
+    /// cover it too, since a ball lost near the camera is larger than a first detection's.
+    lost_radius_px: Option<f64>,
 }
 
 impl Detector {
@@ -211,6 +214,7 @@ impl Detector {
                 height: 0,
             },
             track: None,
+            lost_radius_px: None,
             config,
         })
     }
@@ -234,6 +238,7 @@ impl Detector {
     /// Forgets the tracked ball: the next frame is searched whole.
     pub fn reset_track(&mut self) {
         self.track = None;
+        self.lost_radius_px = None;
     }
 
     /// Searches one frame taken at `stamp_nanos`: within the tracking window when a ball is
@@ -254,15 +259,21 @@ impl Detector {
                 });
             }
             let window = self.tracking_window(&track, stamp_nanos);
-            self.search_window(image, &window);
+            self.search_window(image, &window, self.config.window.alpha_min);
             search = if self.circles.is_empty() {
+                self.lost_radius_px =
+                    Some(window.radius_min_px.midpoint(window.radius_max_px) as f64);
                 SearchKind::WindowThenFullFrame
             } else {
                 SearchKind::Window
             };
         }
         if search != SearchKind::Window {
-            self.search_full_frame(image);
+            let (lo, hi) = self.full_frame_radii();
+            self.search_full_frame(image, lo, hi);
+            if !self.circles.is_empty() {
+                self.lost_radius_px = None;
+            }
         }
         self.track = self.circles.first().map(|best| {
             let rates = match self.track {
@@ -295,7 +306,7 @@ impl Detector {
     /// tracked ball. Circles best first.
     pub fn detect_full_frame(&mut self, image: &GreyImage<'_>) -> Result<&[Circle], DetectError> {
         self.check_size(image)?;
-        self.search_full_frame(image);
+        self.search_full_frame(image, self.config.radius_min_px, self.config.radius_max_px);
         Ok(&self.circles)
     }
 
@@ -323,7 +334,7 @@ impl Detector {
                 radius_limit_px: limit,
             });
         }
-        self.search_window(image, window);
+        self.search_window(image, window, self.config.window.alpha_min);
         Ok(&self.circles)
     }
 
@@ -367,8 +378,26 @@ impl Detector {
         }
     }
 
-    fn search_full_frame(&mut self, image: &GreyImage<'_>) {
-        let (r_lo, r_hi) = (self.config.radius_min_px, self.config.radius_max_px);
+    /// Radii of a full-frame search: r⁻..=r⁺, widened to a third below and above the radius
+    /// of a ball the window has lost.
+    fn full_frame_radii(&self) -> (usize, usize) {
+        let (lo, hi) = (self.config.radius_min_px, self.config.radius_max_px);
+        let Some(lost) = self.lost_radius_px else {
+            return (lo, hi);
+        };
+        let step = 1usize << self.config.pyramid_levels;
+        // The pyramid needs 3 px circles on its smallest level.
+        let floor = if self.config.pyramid_levels > 0 {
+            3 * step
+        } else {
+            1
+        };
+        let lost_lo = ((lost * 0.67).floor() as usize).max(floor);
+        let lost_hi = ((lost * 1.33).ceil() as usize).min(self.searcher.radius_max());
+        (lo.min(lost_lo), hi.max(lost_hi))
+    }
+
+    fn search_full_frame(&mut self, image: &GreyImage<'_>, r_lo: usize, r_hi: usize) {
         let whole = Region {
             x0: 0,
             y0: 0,
@@ -466,7 +495,7 @@ impl Detector {
         });
     }
 
-    fn search_window(&mut self, image: &GreyImage<'_>, window: &SearchWindow) {
+    fn search_window(&mut self, image: &GreyImage<'_>, window: &SearchWindow, alpha_min: f32) {
         self.confirmed.clear();
         let half = i64::try_from(window.side_px / 2).unwrap_or(i64::MAX);
         // Saturating float-to-int conversion: far-off windows clip to nothing.
@@ -479,7 +508,7 @@ impl Detector {
             region,
             window.radius_min_px,
             window.radius_max_px,
-            self.config.alpha_min,
+            alpha_min,
         );
         self.keep_distinct_peaks();
         self.finish();

@@ -113,6 +113,64 @@ fn window_follows_a_moving_growing_ball_and_full_frame_recovers_it() {
 }
 
 #[test]
+fn a_ball_lost_after_growing_beyond_the_first_detections_radii_is_found_again() {
+    let mut rng = ChaCha8Rng::seed_from_u64(33);
+    let background = Background::random(&mut rng, W, H);
+    let conditions = Conditions {
+        noise_sigma: 2.0,
+        gain: 1.0,
+    };
+    let config = DetectorConfig::default();
+    let mut sut = Detector::new(config.clone(), W, H).unwrap();
+    // Tracked up to 18 px, beyond r⁺ = 14 of the first detection.
+    let frames = 29;
+    for k in 0..frames {
+        let pixels = render(&mut rng, W, H, &background, &[ball_at(k)], &conditions);
+        let image = GreyImage::new(&pixels, W, H, W).unwrap();
+        assert!(
+            !sut.detect(&image, k as u64 * FRAME_NANOS)
+                .unwrap()
+                .circles
+                .is_empty()
+        );
+    }
+    let grown = Ball {
+        x_px: 60.4,
+        y_px: 140.6,
+        ..ball_at(frames)
+    };
+    assert!(grown.radius_px > config.radius_max_px as f64 + 3.0);
+    // It jumps out of the window (the camera turned): the full-frame fallback searches the
+    // radii of the ball it lost, and finds it.
+    let pixels = render(&mut rng, W, H, &background, &[grown], &conditions);
+    let image = GreyImage::new(&pixels, W, H, W).unwrap();
+    let detection = sut.detect(&image, frames as u64 * FRAME_NANOS).unwrap();
+    assert_eq!(detection.search, SearchKind::WindowThenFullFrame);
+    let best = detection
+        .circles
+        .first()
+        .expect("the grown ball is found again");
+    assert!(
+        (best.x_px - grown.x_px).hypot(best.y_px - grown.y_px) < 0.3,
+        "{best:?}"
+    );
+    assert!((best.radius_px - grown.radius_px).abs() < 0.3, "{best:?}");
+    // A search of r⁻..=r⁺ alone, as after a reset, does not find it.
+    sut.reset_track();
+    let detection = sut
+        .detect(&image, (frames as u64 + 1) * FRAME_NANOS)
+        .unwrap();
+    assert!(
+        detection
+            .circles
+            .iter()
+            .all(|c| (c.radius_px - grown.radius_px).abs() > 1.0),
+        "{:?}",
+        detection.circles
+    );
+}
+
+#[test]
 fn two_balls_give_two_candidates_best_first() {
     let mut rng = ChaCha8Rng::seed_from_u64(32);
     let background = Background::random(&mut rng, W, H);
