@@ -279,6 +279,10 @@ impl TrajectoryEstimator for LinearEstimator {
         estimate.predict_from(&self.model, &estimate.launch(), time_secs)
     }
 
+    fn model(&self) -> &BallisticModel {
+        &self.model
+    }
+
     fn measurements(&self) -> &[Measurement] {
         &self.measurements
     }

@@ -16,7 +16,9 @@ use shared_types::flight::{AdvanceError, BallState, BallisticModel};
 #[serde(deny_unknown_fields, default)]
 pub struct CatchConfig {
     /// The plane `x = catch_plane_x_m` (m) in which a flying or bouncing ball is caught: in the
-    /// middle of the interception region in front of the arm (x from 0.6 to 1.0 m).
+    /// middle of the interception region in front of the arm (x from 0.6 to 1.0 m). The
+    /// estimator process replaces it with V-E's selection on the arm's joints
+    /// ([`crate::select`]); this catch serves the offline command and the end of refinement.
     pub catch_plane_x_m: f64,
     /// The goal line `x = goal_line_x_m` (m) on the floor where a rolling ball is caught (V-D).
     pub goal_line_x_m: f64,

@@ -37,15 +37,43 @@ pub fn catch_point_covariance(
     plane_x_m: f64,
     config: &CatchConfig,
 ) -> Option<Matrix3<f64>> {
-    let x = as_vector(start);
-    let crossing = |x: &Vector6<f64>| {
-        let mut state = *start;
-        state.position = nalgebra::Point3::new(x[0], x[1], x[2]);
-        state.velocity = nalgebra::Vector3::new(x[3], x[4], x[5]);
-        flight_crossing(model, &state, plane_x_m, config)
+    propagated(start, start_covariance, |state| {
+        flight_crossing(model, state, plane_x_m, config)
             .ok()
             .and_then(|(c, _)| c)
             .map(|c| c.point_in_world.coords)
+    })
+}
+
+/// The covariance of the ball's position at `time_secs` on the path from `start`, given the
+/// covariance of `start`'s `[p; v]`: the catch point's when the catch time is fixed (V-E).
+pub fn position_covariance_at(
+    model: &BallisticModel,
+    start: &BallState,
+    start_covariance: &Matrix6<f64>,
+    time_secs: f64,
+) -> Option<Matrix3<f64>> {
+    propagated(start, start_covariance, |state| {
+        model
+            .state_at(state, time_secs)
+            .ok()
+            .map(|s| s.position.coords)
+    })
+}
+
+/// `J·Σ·Jᵀ` with `J` the central-difference Jacobian of `point` with respect to `start`'s
+/// `[p; v]`.
+fn propagated(
+    start: &BallState,
+    start_covariance: &Matrix6<f64>,
+    point: impl Fn(&BallState) -> Option<nalgebra::Vector3<f64>>,
+) -> Option<Matrix3<f64>> {
+    let x = as_vector(start);
+    let at = |x: &Vector6<f64>| {
+        let mut state = *start;
+        state.position = nalgebra::Point3::new(x[0], x[1], x[2]);
+        state.velocity = nalgebra::Vector3::new(x[3], x[4], x[5]);
+        point(&state)
     };
     let mut jacobian = SMatrix::<f64, 3, 6>::zeros();
     for j in 0..6 {
@@ -55,7 +83,7 @@ pub fn catch_point_covariance(
         let (mut plus, mut minus) = (x, x);
         plus[j] += h;
         minus[j] -= h;
-        let column = (crossing(&plus)? - crossing(&minus)?) / (plus[j] - minus[j]);
+        let column = (at(&plus)? - at(&minus)?) / (plus[j] - minus[j]);
         jacobian.set_column(j, &column);
     }
     let covariance = jacobian * start_covariance * jacobian.transpose();

@@ -477,6 +477,10 @@ impl TrajectoryEstimator for EkfEstimator {
         estimate.predict_from(&self.model, &start, time_secs)
     }
 
+    fn model(&self) -> &BallisticModel {
+        &self.model
+    }
+
     fn measurements(&self) -> &[Measurement] {
         &self.measurements
     }

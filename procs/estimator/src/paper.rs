@@ -6,7 +6,6 @@ use serde::{Deserialize, Serialize};
 use shared_types::flight::{
     AdvanceError, BallState, BallisticModel, FlightConfig, FlightConfigError,
 };
-use shared_types::kinematics::{JointVector, SmartSixOnTrack};
 use shared_types::messages::MotionClass;
 
 use crate::catch::{CatchConfig, CatchPrediction, flight_crossing};
@@ -18,9 +17,6 @@ use crate::refine::{
     solution_covariance,
 };
 use crate::rolling::{RollingConfig, RollingFit, RollingTest};
-use crate::select::{
-    CameraMotion, CatchPoint, SelectionConfig, SelectionError, select_catch_point,
-};
 
 /// Everything the paper's estimator is configured with; an empty TOML table gives the paper's
 /// values.
@@ -39,8 +35,6 @@ pub struct PaperConfig {
     pub rolling: RollingConfig,
     /// Catch plane, goal line and the end of refinement.
     pub catch: CatchConfig,
-    /// Catch point selection with the arm's kinematics (V-E).
-    pub selection: SelectionConfig,
     /// Rolling is considered only while no more than this fraction of the rays miss the floor
     /// region (the paper: none; a little slack lets gross outliers miss it).
     pub max_off_floor_fraction: f64,
@@ -64,7 +58,6 @@ impl Default for PaperConfig {
             reliability: ReliabilityConfig::default(),
             rolling: RollingConfig::default(),
             catch: CatchConfig::default(),
-            selection: SelectionConfig::default(),
             max_off_floor_fraction: 0.2,
             flight_refuted_ratio: 10.0,
             covariance: false,
@@ -423,33 +416,6 @@ impl PaperEstimator {
     pub fn predict(&self, time_secs: f64) -> Result<Prediction, PredictError> {
         let estimate = self.estimate.as_ref().ok_or(PredictError::NoEstimate)?;
         estimate.predict_from(&self.model, &estimate.launch(), time_secs)
-    }
-
-    /// V-E on the current flight estimate: the best-conditioned reachable catch point along the
-    /// predicted path, from now to the catch horizon, CLIK warm-started from `q_now`.
-    pub fn select_catch_point(
-        &self,
-        robot: &SmartSixOnTrack,
-        q_now: &JointVector,
-        camera: &CameraMotion,
-        now_secs: f64,
-    ) -> Result<CatchPoint, SelectionError> {
-        let estimate = self
-            .estimate
-            .as_ref()
-            .filter(|e| e.motion != MotionClass::Rolling)
-            .ok_or(SelectionError::NoFlightEstimate)?;
-        select_catch_point(
-            robot,
-            &self.model,
-            &estimate.p0_in_world,
-            &estimate.v0_in_world,
-            now_secs,
-            self.config.catch.horizon_secs,
-            q_now,
-            camera,
-            &self.config.selection,
-        )
     }
 
     /// One estimation step over the measurements held.

@@ -30,18 +30,29 @@ pub struct SelectionConfig {
     pub step_secs: f64,
     /// Weight `α` of the joint-limit index; `1 − α` goes to manipulability.
     pub joint_limit_weight: f64,
-    /// Distance from the camera origin to the caught ball's centre along the optical axis (m).
+    /// Distance from the camera origin to the caught ball's centre along the optical axis (m):
+    /// the gripper's grasp centre, 0.12 m, which the controller aims the camera behind.
     pub ball_from_camera_m: f64,
     /// Centre of the arm's reachable workspace, world frame (m).
     pub workspace_centre_in_world: [f64; 3],
     /// Radius of that workspace (m).
     pub workspace_radius_m: f64,
+    /// Nearest catch to the arm along world x (m): the front of the workspace, facing the
+    /// thrower. The sphere above also reaches behind the arm, where the camera would have to
+    /// look back over the arm at a ball that has passed it.
+    pub min_catch_x_m: f64,
     /// Earliest candidate, after now (s): the gripper needs its closing time.
     pub min_lead_secs: f64,
-    /// `a_max`, the camera's largest acceleration (m/s²).
+    /// `a_max`, the camera's largest acceleration (m/s²): 10, what the arm's joints give the
+    /// camera over most of the workspace in front of it.
     pub max_acceleration_mps2: f64,
-    /// `v_max`, the camera's largest linear velocity (m/s).
+    /// `v_max`, the camera's largest linear velocity at the catch (m/s): the controller's
+    /// reduced catch velocity, 0.5.
     pub max_velocity_mps: f64,
+    /// How far ahead the path is searched (s since `t₀`).
+    pub horizon_secs: f64,
+    /// A catch this close (s) is not moved again: the arm is on its way to it.
+    pub commit_secs: f64,
 }
 
 impl Default for SelectionConfig {
@@ -49,12 +60,15 @@ impl Default for SelectionConfig {
         Self {
             step_secs: 0.01,
             joint_limit_weight: 0.5,
-            ball_from_camera_m: 0.1,
+            ball_from_camera_m: 0.12,
             workspace_centre_in_world: [0.0, 0.0, 0.85],
             workspace_radius_m: 1.4,
+            min_catch_x_m: 1.0,
             min_lead_secs: 0.1,
-            max_acceleration_mps2: 20.0,
-            max_velocity_mps: 2.0,
+            max_acceleration_mps2: 10.0,
+            max_velocity_mps: 0.5,
+            horizon_secs: 3.0,
+            commit_secs: 0.25,
         }
     }
 }
@@ -110,94 +124,162 @@ pub struct CameraMotion {
     pub velocity_in_world: Vector3<f64>,
 }
 
-/// Picks the catch point on the flight from `p0`, `v0` (V-E), searching from `now_secs +
-/// min_lead_secs` to `horizon_secs`, CLIK warm-started from `q_now`.
-#[allow(clippy::too_many_arguments)] // the paper's inputs, each distinct
-pub fn select_catch_point(
-    robot: &SmartSixOnTrack,
-    model: &BallisticModel,
-    p0: &Point3<f64>,
-    v0: &Vector3<f64>,
-    now_secs: f64,
-    horizon_secs: f64,
-    q_now: &JointVector,
-    camera: &CameraMotion,
-    config: &SelectionConfig,
-) -> Result<CatchPoint, SelectionError> {
-    let centre = Point3::from(Vector3::from(config.workspace_centre_in_world));
-    let step = config.step_secs.max(1e-3);
-    let options = ClikOptions::default();
-    let mut state = BallState::launch(*p0, *v0);
-    let mut t = (now_secs + config.min_lead_secs).max(0.0);
-    let mut q_warm = *q_now;
-    let mut candidates = 0;
-    // (time, ball, velocity, approach, camera, q, manipulability, joint-limit distance)
-    let mut solved = Vec::new();
-    while t <= horizon_secs {
-        model.advance(&mut state, t)?;
-        t += step;
-        let speed = state.velocity.norm();
-        if (state.position - centre).norm() > config.workspace_radius_m || speed < 1e-6 {
-            continue;
-        }
-        candidates += 1;
-        let approach = Unit::new_normalize(-state.velocity);
-        let camera_in_world = state.position - approach.into_inner() * config.ball_from_camera_m;
-        let target = ClikTarget::CameraPositionAndAxis {
-            position_in_world: camera_in_world,
-            approach_in_world: approach,
-        };
-        let Ok(solution) = robot.clik(&target, &q_warm, &options) else {
-            continue;
-        };
-        if robot.check_positions(&solution.q).is_err() {
-            continue;
-        }
-        q_warm = solution.q;
-        solved.push((
-            state.time_secs,
-            state.position,
-            state.velocity,
-            approach,
-            camera_in_world,
-            solution.q,
-            robot.manipulability(&solution.q),
-            robot.joint_limit_distance(&solution.q),
-        ));
-    }
-    let max_manipulability = solved
-        .iter()
-        .map(|c| c.6)
-        .fold(0.0_f64, f64::max)
-        .max(f64::MIN_POSITIVE);
-    let alpha = config.joint_limit_weight.clamp(0.0, 1.0);
-    let quality = |c: &(f64, _, _, _, _, _, f64, f64)| {
-        alpha * (1.0 + 8.0 * c.7) + (1.0 - alpha) * c.6 / max_manipulability
-    };
-    let best = solved
-        .iter()
-        .max_by(|a, b| quality(a).total_cmp(&quality(b)))
-        .ok_or(SelectionError::Unreachable { candidates })?;
-    let (time_secs, ball, velocity, approach, camera_in_world, q, _, _) = *best;
-    let (scaled, arrival) = scale_time(
-        time_secs - now_secs,
-        camera,
-        &camera_in_world,
-        &velocity,
-        config,
-    );
-    Ok(CatchPoint {
-        time_secs,
-        ball_in_world: ball,
-        ball_velocity_in_world: velocity,
-        approach_in_world: approach,
-        camera_in_world,
-        q,
-        quality: quality(best),
-        scaled_time_secs: now_secs + scaled,
-        arrival_velocity_in_world: arrival,
-    })
+/// One candidate that CLIK solved: (time, ball, velocity, approach, camera, q,
+/// manipulability, joint-limit distance, time-scaling ratio `t̄×/t×`).
+type Candidate = (
+    f64,
+    Point3<f64>,
+    Vector3<f64>,
+    Unit<Vector3<f64>>,
+    Point3<f64>,
+    JointVector,
+    f64,
+    f64,
+    f64,
+);
+
+/// The catch point selection of V-E with its candidate buffer, so that selecting on every
+/// estimate allocates nothing.
+#[derive(Debug, Clone)]
+pub struct CatchSelector {
+    robot: SmartSixOnTrack,
+    config: SelectionConfig,
+    candidates: Vec<Candidate>,
 }
+
+impl CatchSelector {
+    /// A selector for `robot`; its buffer holds every candidate of the longest horizon.
+    pub fn new(robot: SmartSixOnTrack, config: SelectionConfig) -> Self {
+        Self {
+            robot,
+            config,
+            candidates: Vec::with_capacity(MAX_CANDIDATES),
+        }
+    }
+
+    /// The configuration in use.
+    pub fn config(&self) -> &SelectionConfig {
+        &self.config
+    }
+
+    /// The arm it selects for.
+    pub fn robot(&self) -> &SmartSixOnTrack {
+        &self.robot
+    }
+
+    /// Picks the catch point on the flight from `p0`, `v0` (V-E), searching from `now_secs +
+    /// min_lead_secs` to `horizon_secs`, CLIK warm-started from `q_now`.
+    ///
+    /// The quality `Q` decides among the candidates the camera reaches in time from its state
+    /// `camera` (those V-E's time scaling leaves unchanged): a better-conditioned point the arm
+    /// reaches late is a miss. When no candidate is reached in time, the one needing the least
+    /// scaling is taken.
+    #[allow(clippy::too_many_arguments)] // the paper's inputs, each distinct
+    pub fn select(
+        &mut self,
+        model: &BallisticModel,
+        p0: &Point3<f64>,
+        v0: &Vector3<f64>,
+        now_secs: f64,
+        horizon_secs: f64,
+        q_now: &JointVector,
+        camera: &CameraMotion,
+    ) -> Result<CatchPoint, SelectionError> {
+        let config = self.config;
+        let centre = Point3::from(Vector3::from(config.workspace_centre_in_world));
+        let step = config.step_secs.max(1e-3);
+        // The first candidate can be far from the arm's pose: more steps than a warm start needs.
+        let options = ClikOptions {
+            max_iterations: 1000,
+            ..ClikOptions::default()
+        };
+        let mut state = BallState::launch(*p0, *v0);
+        let mut t = (now_secs + config.min_lead_secs).max(0.0);
+        let mut q_warm = *q_now;
+        let mut tried = 0;
+        self.candidates.clear();
+        while t <= horizon_secs && self.candidates.len() < MAX_CANDIDATES {
+            model.advance(&mut state, t)?;
+            t += step;
+            let speed = state.velocity.norm();
+            if (state.position - centre).norm() > config.workspace_radius_m
+                || state.position.x < config.min_catch_x_m
+                || speed < 1e-6
+            {
+                continue;
+            }
+            tried += 1;
+            let approach = Unit::new_normalize(-state.velocity);
+            let camera_in_world =
+                state.position - approach.into_inner() * config.ball_from_camera_m;
+            let target = ClikTarget::CameraPositionAndAxis {
+                position_in_world: camera_in_world,
+                approach_in_world: approach,
+            };
+            let Ok(solution) = self.robot.clik(&target, &q_warm, &options) else {
+                continue;
+            };
+            if self.robot.check_positions(&solution.q).is_err() {
+                continue;
+            }
+            q_warm = solution.q;
+            let to_go = state.time_secs - now_secs;
+            let (scaled, _) = scale_time(to_go, camera, &camera_in_world, &state.velocity, &config);
+            self.candidates.push((
+                state.time_secs,
+                state.position,
+                state.velocity,
+                approach,
+                camera_in_world,
+                solution.q,
+                self.robot.manipulability(&solution.q),
+                self.robot.joint_limit_distance(&solution.q),
+                scaled / to_go.max(1e-6),
+            ));
+        }
+        let max_manipulability = self
+            .candidates
+            .iter()
+            .map(|c| c.6)
+            .fold(0.0_f64, f64::max)
+            .max(f64::MIN_POSITIVE);
+        let alpha = config.joint_limit_weight.clamp(0.0, 1.0);
+        let quality =
+            |c: &Candidate| alpha * (1.0 + 8.0 * c.7) + (1.0 - alpha) * c.6 / max_manipulability;
+        let in_time = |c: &&Candidate| c.8 <= 1.0 + 1e-9;
+        let best = if self.candidates.iter().any(|c| in_time(&c)) {
+            self.candidates
+                .iter()
+                .filter(in_time)
+                .max_by(|a, b| quality(a).total_cmp(&quality(b)))
+        } else {
+            self.candidates.iter().min_by(|a, b| a.8.total_cmp(&b.8))
+        }
+        .ok_or(SelectionError::Unreachable { candidates: tried })?;
+        let (time_secs, ball, velocity, approach, camera_in_world, q, ..) = *best;
+        let (scaled, arrival) = scale_time(
+            time_secs - now_secs,
+            camera,
+            &camera_in_world,
+            &velocity,
+            &config,
+        );
+        Ok(CatchPoint {
+            time_secs,
+            ball_in_world: ball,
+            ball_velocity_in_world: velocity,
+            approach_in_world: approach,
+            camera_in_world,
+            q,
+            quality: quality(best),
+            scaled_time_secs: now_secs + scaled,
+            arrival_velocity_in_world: arrival,
+        })
+    }
+}
+
+/// Most candidates one selection solves: 3 s of path at the default 10 ms step.
+const MAX_CANDIDATES: usize = 300;
 
 /// V-E's time scaling of the time to go `duration_secs` (see the module documentation); returns
 /// the scaled time to go and the arrival velocity.

@@ -16,7 +16,7 @@
 //! estimator from those measurements (and its own of the same throw, if it already took some) and
 //! carries on with that throw.
 
-use nalgebra::{Isometry3, Point2};
+use nalgebra::{Isometry3, Point2, Point3};
 use serde::Deserialize;
 use shared_types::camera::CameraIntrinsics;
 use shared_types::messages::{
@@ -24,11 +24,15 @@ use shared_types::messages::{
     ESTIMATE_HAS_COVARIANCE, MotionClass, RobotState, Trace,
 };
 
+use crate::catch::CatchPrediction;
+use crate::covariance::position_covariance_at;
 use crate::measurement::Measurement;
 use crate::paper::{Estimate, MEASUREMENT_CAPACITY, PaperConfigError, UpdateError};
 use crate::pose::{PoseHistory, PoseLookupError, PosePartsError, PoseSampleError, pose_from_parts};
+use crate::select::{CameraMotion, CatchSelector, SelectionConfig};
 use crate::trajectory::{EstimatorsConfig, Implementation, TrajectoryEstimator, build};
 use crate::{baseline::LinearEstimatorConfig, ekf::EkfConfig, paper::PaperConfig};
+use shared_types::kinematics::{JointVector, SmartSixOnTrack};
 
 /// How detections become measurements and throws.
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
@@ -72,6 +76,8 @@ pub struct ProcessConfig {
     pub linear: LinearEstimatorConfig,
     /// The Kalman filter.
     pub ekf: EkfConfig,
+    /// Catch point selection with the arm's kinematics (V-E), whichever implementation runs.
+    pub selection: SelectionConfig,
 }
 
 impl ProcessConfig {
@@ -168,6 +174,14 @@ pub struct Tracker {
     throw_measurements: Vec<BallMeasurement>,
     scratch: Vec<Measurement>,
     sequence: u64,
+    /// V-E's catch point selection, on the arm's latest measured joints.
+    selector: CatchSelector,
+    /// The latest measured joint positions and velocities.
+    arm: Option<(JointVector, JointVector)>,
+    /// The catch time selected for this throw (s since `t₀`).
+    selected_catch_secs: Option<f64>,
+    /// Whether it is too close to be moved.
+    catch_committed: bool,
 }
 
 impl std::fmt::Debug for Tracker {
@@ -295,6 +309,10 @@ impl Tracker {
             throw_measurements: Vec::with_capacity(MEASUREMENT_CAPACITY),
             scratch: Vec::with_capacity(MEASUREMENT_CAPACITY),
             sequence: 0,
+            selector: CatchSelector::new(SmartSixOnTrack::default(), config.selection),
+            arm: None,
+            selected_catch_secs: None,
+            catch_committed: false,
         })
     }
 
@@ -322,7 +340,82 @@ impl Tracker {
 
     /// Takes a robot state's camera pose.
     pub fn robot_state(&mut self, state: &RobotState) -> Result<(), StreamError> {
-        Ok(self.poses.push_state(state)?)
+        self.poses.push_state(state)?;
+        let (q, q_dot) = (
+            JointVector::from(state.joint_positions),
+            JointVector::from(state.joint_velocities),
+        );
+        if q.iter().chain(q_dot.iter()).all(|v| v.is_finite()) {
+            self.arm = Some((q, q_dot));
+        }
+        Ok(())
+    }
+
+    /// V-E: the catch point of a flight estimate becomes the best-conditioned point of its path
+    /// the arm reaches in time, selected from the arm's latest joints, while the catch is more
+    /// than `commit_secs` away; from then on the catch time stays and only the ball's predicted
+    /// state at it follows the estimates. A rolling ball keeps its goal-line catch (V-D), and an
+    /// estimate keeps the estimator's own catch while no robot state or no reachable point is
+    /// known.
+    fn select_catch(&mut self, estimate: &mut Estimate, now_secs: f64) {
+        let Some((q, q_dot)) = self.arm else {
+            return;
+        };
+        if estimate.motion == MotionClass::Rolling {
+            return;
+        }
+        let config = *self.selector.config();
+        let time_secs = match self.selected_catch_secs {
+            Some(time) if self.catch_committed => time,
+            previous => {
+                let robot = self.selector.robot();
+                let camera = CameraMotion {
+                    position_in_world: Point3::from(robot.world_from_camera(&q).translation.vector),
+                    velocity_in_world: (robot.camera_jacobian(&q) * q_dot)
+                        .fixed_rows::<3>(0)
+                        .into_owned(),
+                };
+                match self.selector.select(
+                    self.estimator.model(),
+                    &estimate.p0_in_world,
+                    &estimate.v0_in_world,
+                    now_secs,
+                    config.horizon_secs,
+                    &q,
+                    &camera,
+                ) {
+                    Ok(chosen) => chosen.time_secs,
+                    // An estimate on which no candidate converges keeps the catch chosen
+                    // before: a catch point jumping between the selection and the estimator's
+                    // own would send the arm back and forth.
+                    Err(_) => match previous {
+                        Some(time) => time,
+                        None => return,
+                    },
+                }
+            }
+        };
+        self.selected_catch_secs = Some(time_secs);
+        self.catch_committed = time_secs - now_secs <= config.commit_secs;
+        let Ok(at_catch) = self.estimator.predict(time_secs) else {
+            return;
+        };
+        let launch = estimate.launch();
+        if let Some(covariance) = estimate.covariance.as_mut() {
+            covariance.catch_point_m2 = position_covariance_at(
+                self.estimator.model(),
+                &launch,
+                &covariance.p0_v0,
+                time_secs,
+            );
+        }
+        estimate.catch = Some(CatchPrediction {
+            time_secs,
+            point_in_world: at_catch.position_in_world,
+            velocity_in_world: at_catch.velocity_in_world,
+            bounces: estimate.catch.map_or(0, |c| c.bounces),
+        });
+        estimate.is_final |= time_secs - now_secs <= config.min_lead_secs;
     }
 
     fn absence_nanos(&self) -> u64 {
@@ -381,6 +474,8 @@ impl Tracker {
                     output.event = Some(ThrowEvent::Lost { start_nanos });
                 }
                 self.estimator.reset();
+                self.selected_catch_secs = None;
+                self.catch_committed = false;
                 self.throw_measurements.clear();
                 self.phase = Phase::Tracking {
                     start_nanos: mid_nanos,
@@ -414,10 +509,14 @@ impl Tracker {
             radius_px: (circle.radius_px > 0.0).then_some(circle.radius_px),
             world_from_camera,
         };
-        let estimate = self
+        let now_secs = secs_since(now_nanos, start_nanos);
+        let mut estimate = self
             .estimator
-            .update(&[measurement], secs_since(now_nanos, start_nanos))
+            .update(&[measurement], now_secs)
             .map_err(|source| StreamError::Refused { frame, source })?;
+        if let Some(estimate) = estimate.as_mut() {
+            self.select_catch(estimate, now_secs);
+        }
         let message = BallMeasurement {
             frame_sequence: frame,
             stamp_nanos: mid_nanos,
@@ -499,13 +598,19 @@ impl Tracker {
             self.scratch.push(measurement);
         }
         let newest = *merged.last().unwrap_or(&last);
-        let estimate = self
+        let now_secs = secs_since(now_nanos, group_start);
+        let mut estimate = self
             .estimator
-            .rebuild(&self.scratch, secs_since(now_nanos, group_start))
+            .rebuild(&self.scratch, now_secs)
             .map_err(|source| StreamError::Refused {
                 frame: newest.frame_sequence,
                 source,
             })?;
+        self.selected_catch_secs = None;
+        self.catch_committed = false;
+        if let Some(estimate) = estimate.as_mut() {
+            self.select_catch(estimate, now_secs);
+        }
         self.throw_measurements.clear();
         self.throw_measurements.extend_from_slice(&merged);
         self.last_ball_nanos = Some(self.last_ball_nanos.unwrap_or(0).max(newest.stamp_nanos));

@@ -8,6 +8,7 @@
 //!   the drag and bounce model.
 
 use serde::{Deserialize, Serialize};
+use shared_types::flight::BallisticModel;
 use shared_types::messages::EstimatorKind;
 
 use crate::baseline::{LinearEstimator, LinearEstimatorConfig};
@@ -54,6 +55,9 @@ pub trait TrajectoryEstimator: Send {
     /// The measurements of the throw so far.
     fn measurements(&self) -> &[Measurement];
 
+    /// The ballistic model its estimates are predicted with.
+    fn model(&self) -> &BallisticModel;
+
     /// A copy of this estimator in its current state (to try a measurement without committing
     /// to it, or to time one update from the same state again and again).
     fn clone_box(&self) -> Box<dyn TrajectoryEstimator>;
@@ -87,6 +91,10 @@ impl TrajectoryEstimator for PaperEstimator {
 
     fn measurements(&self) -> &[Measurement] {
         PaperEstimator::measurements(self)
+    }
+
+    fn model(&self) -> &BallisticModel {
+        PaperEstimator::model(self)
     }
 
     fn clone_box(&self) -> Box<dyn TrajectoryEstimator> {

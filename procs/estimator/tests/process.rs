@@ -181,13 +181,14 @@ fn estimates_converge_on_the_catch_point_and_a_replacement_takes_over_mid_throw(
         "the heartbeats count the estimates published"
     );
 
-    let truth = throw.position(throw.catch_secs);
+    // Against the true ball at each estimate's own catch time: the process selects it (V-E).
     let catch_error_m = |e: &BallEstimate| {
         assert!(
             e.has_catch_point(),
             "estimate {} has no catch point",
             e.sequence
         );
+        let truth = throw.position((e.catch_time_nanos - origin_nanos) as f64 * 1e-9);
         let p = e.catch_point_in_world_m;
         (nalgebra::Point3::new(p[0], p[1], p[2]) - truth).norm()
     };

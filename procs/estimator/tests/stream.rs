@@ -8,18 +8,23 @@ use approx::assert_relative_eq;
 use common::{Kind, camera_centre, look_at, throw};
 use estimator::Implementation;
 use estimator::stream::{ProcessConfig, ThrowEvent, Tracker};
-use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 use shared_types::camera::CameraIntrinsics;
+use shared_types::kinematics::{ClikOptions, ClikTarget, JointVector, SmartSixOnTrack};
 use shared_types::messages::{BallMeasurement, Circle, Detection, RobotState};
 
 const ORIGIN_NANOS: u64 = 10_000_000_000;
 const FRAME_NANOS: u64 = 7_142_857;
+
+/// The arm's ready pose, which the robot states carry for the catch point selection.
+const READY_JOINTS: [f64; 7] = [0.0, 0.8, -0.5, 0.0, -0.3, 0.0, 0.0];
 
 fn state(cycle: u64, stamp_nanos: u64, pose: &Isometry3<f64>) -> RobotState {
     let q = pose.rotation.coords;
     RobotState {
         cycle,
         stamp_nanos,
+        joint_positions: READY_JOINTS,
         camera_position_in_world_m: pose.translation.vector.into(),
         world_from_camera_rotation_xyzw: [q.x, q.y, q.z, q.w],
         ..RobotState::default()
@@ -239,6 +244,53 @@ fn a_history_whose_throw_ended_long_ago_is_not_taken_over() {
     let long_after = SyntheticThrow::mid(60) + 1_000_000_000;
     assert_eq!(sut.adopt(&history, long_after).unwrap(), None);
     assert_eq!(sut.throw_start_nanos(), None);
+}
+
+#[test]
+fn with_the_arms_joints_the_catch_is_a_reachable_point_of_the_path_in_front_of_the_arm() {
+    let synthetic = SyntheticThrow::new(5);
+    let config = ProcessConfig::default();
+    let mut sut = Tracker::new(Implementation::Paper, &config).unwrap();
+    let robot = SmartSixOnTrack::default();
+    let mut last = None;
+    let cycle_of = |k: u64| (SyntheticThrow::mid(k) - ORIGIN_NANOS) / 2_000_000;
+    let mut next_cycle = 0;
+    for k in 0..80 {
+        let until = cycle_of(k) + 2;
+        synthetic.states(&mut sut, next_cycle, until);
+        next_cycle = until;
+        let output = sut
+            .detection(&synthetic.detection(k), SyntheticThrow::mid(k))
+            .unwrap();
+        last = output.estimate.or(last);
+    }
+    let estimate = last.expect("estimates after 45 frames");
+    assert!(estimate.has_catch_point(), "{estimate:?}");
+    let catch = Vector3::from(estimate.catch_point_in_world_m);
+    let t = (estimate.catch_time_nanos - ORIGIN_NANOS) as f64 * 1e-9;
+    // On the true path at the catch time (0.2 px of noise-free detections: a few mm).
+    assert!(
+        (catch - synthetic.throw.position(t).coords).norm() < 0.01,
+        "{catch} at {t}"
+    );
+    assert!(catch.x >= config.selection.min_catch_x_m, "{catch}");
+    // The camera reaches its place behind the ball, facing it, within the joint limits.
+    let velocity = Vector3::from(estimate.ball_velocity_at_catch_mps);
+    let approach = Unit::new_normalize(-velocity);
+    let target = ClikTarget::CameraPositionAndAxis {
+        position_in_world: Point3::from(
+            catch - approach.into_inner() * config.selection.ball_from_camera_m,
+        ),
+        approach_in_world: approach,
+    };
+    let solution = robot
+        .clik(
+            &target,
+            &JointVector::from(READY_JOINTS),
+            &ClikOptions::default(),
+        )
+        .expect("a reachable catch");
+    robot.check_positions(&solution.q).unwrap();
 }
 
 #[test]
