@@ -87,6 +87,11 @@ pub struct ControllerConfig {
     pub detection_fresh_secs: f64,
     /// The ball counts as lost when not detected for this long before the final estimate (s).
     pub ball_lost_secs: f64,
+    /// When the ball is lost or the estimates stop this close to the planned catch time (s),
+    /// the last plan becomes final instead of the arm stopping. 0.3 s: the detector follows
+    /// the ball up to 64 px, about 1 m from the camera, which a 6 m/s ball covers in the last
+    /// 0.15 s, and the ball may leave the narrow image a little before.
+    pub commit_horizon_secs: f64,
     /// Estimates count as stopped when none arrived for this long before the final one (s),
     /// once the first has arrived.
     pub estimate_timeout_secs: f64,
@@ -148,6 +153,7 @@ impl Default for ControllerConfig {
             prior_ball_velocity_mps: [-6.5, 0.0, 2.5],
             detection_fresh_secs: 0.02,
             ball_lost_secs: 0.1,
+            commit_horizon_secs: 0.3,
             estimate_timeout_secs: 0.1,
             first_estimate_timeout_secs: 1.0,
             min_replan_horizon_secs: 0.03,
@@ -264,6 +270,7 @@ impl ControllerConfig {
             ("baseline_duration_secs", self.baseline_duration_secs),
             ("detection_fresh_secs", self.detection_fresh_secs),
             ("ball_lost_secs", self.ball_lost_secs),
+            ("commit_horizon_secs", self.commit_horizon_secs),
             ("estimate_timeout_secs", self.estimate_timeout_secs),
             (
                 "first_estimate_timeout_secs",

@@ -160,6 +160,8 @@ struct Throw {
     last_s: Vector2<f64>,
     last_estimate_key: Option<(u64, u64, u32)>,
     last_estimate_secs: Option<f64>,
+    /// The optical axis of the catch the current path was planned for.
+    planned_axis: Option<Vector3<f64>>,
     catch: Option<CatchPlan>,
     /// `t₀` of the estimates of this throw (CLOCK_MONOTONIC ns).
     t0_nanos: Option<u64>,
@@ -400,7 +402,6 @@ impl Controller {
             self.ingest_estimate(t, estimate);
         }
         self.advance_phase(t);
-
         // At rest in Idle and Done, decelerating in Stopping: no servo, no null-space motion.
         let desired = if matches!(
             self.phase,
@@ -644,6 +645,7 @@ impl Controller {
                 ReplannedPath::solve_scaled(t, &start, end_secs, &target, &velocity, &limits)
             {
                 self.reference = Reference::Replanned(path);
+                self.throw.planned_axis = Some(optical_axis);
                 if self.phase == Phase::Baseline {
                     self.phase = Phase::Tracking;
                 }
@@ -679,7 +681,29 @@ impl Controller {
                         .throw
                         .first_detection_secs
                         .is_some_and(|first| t - first > self.config.first_estimate_timeout_secs);
-                if lost {
+                // Near the gripper the ball is too large and fast for the camera: once the
+                // catch is this close, the last plan is the final one.
+                let committed = match (self.reference, self.throw.planned_axis) {
+                    (Reference::Replanned(path), Some(optical_axis))
+                        if path.end_secs - t <= self.config.commit_horizon_secs =>
+                    {
+                        Some(CatchPlan {
+                            end_secs: path.end_secs,
+                            optical_axis,
+                        })
+                    }
+                    _ => None,
+                };
+                // So close, a detection missing for a frame or two already means the ball is
+                // out of the detector's reach, and every cycle of alignment counts.
+                let unseen = self
+                    .throw
+                    .last_detection_secs
+                    .is_none_or(|seen| t - seen > self.config.detection_fresh_secs);
+                if let (true, Some(plan)) = (unseen || estimates_stopped, committed) {
+                    self.throw.catch = Some(plan);
+                    self.phase = Phase::Catching;
+                } else if lost {
                     self.phase = Phase::Stopping(StopReason::BallLost);
                 } else if estimates_stopped {
                     self.phase = Phase::Stopping(StopReason::EstimatesStopped);

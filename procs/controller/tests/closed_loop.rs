@@ -80,6 +80,9 @@ struct Throw {
     catch_secs: f64,
     /// The final estimate comes this long after the release (s).
     final_after_secs: f64,
+    /// From this long after the release (s) the camera no longer sees the ball and no estimate
+    /// comes: the ball is too near and too fast for the detector.
+    blind_after_secs: Option<f64>,
 }
 
 impl Throw {
@@ -141,6 +144,7 @@ fn flying(start_nanos: u64) -> Throw {
         class: MotionClass::Flying,
         catch_secs: 0.85,
         final_after_secs: 0.55,
+        blind_after_secs: None,
     }
 }
 
@@ -161,6 +165,7 @@ fn bouncing(start_nanos: u64) -> Throw {
         class: MotionClass::Bouncing,
         catch_secs,
         final_after_secs: catch_secs - 0.3,
+        blind_after_secs: None,
     }
 }
 
@@ -179,6 +184,7 @@ fn rolling(start_nanos: u64) -> Throw {
         class: MotionClass::Rolling,
         catch_secs,
         final_after_secs: catch_secs - 0.3,
+        blind_after_secs: None,
     }
 }
 
@@ -286,7 +292,8 @@ fn run(throws: &[Throw], servo: Servo, start: JointVector, end_nanos: u64) -> Ru
                         out_of_view[index].0 += 1;
                     }
                 }
-                let gone = since > throw.catch_secs + BALL_GONE_AFTER_CATCH_SECS;
+                let blind = throw.blind_after_secs.is_some_and(|b| since >= b);
+                let gone = blind || since > throw.catch_secs + BALL_GONE_AFTER_CATCH_SECS;
                 if let Some(p) = pixel.filter(|_| !gone) {
                     circles[0] = Circle {
                         centre_x_px: p.x,
@@ -297,7 +304,7 @@ fn run(throws: &[Throw], servo: Servo, start: JointVector, end_nanos: u64) -> Ru
                     circle_count = 1;
                 }
                 // Estimates from FIRST_ESTIMATE_SECS on, one per frame, converging from 5 cm.
-                if since >= FIRST_ESTIMATE_SECS && since < throw.final_after_secs + 0.01 {
+                if since >= FIRST_ESTIMATE_SECS && since < throw.final_after_secs + 0.01 && !blind {
                     let span = throw.final_after_secs - FIRST_ESTIMATE_SECS;
                     let error = 0.05 * (1.0 - (since - FIRST_ESTIMATE_SECS) / span).max(0.0);
                     let at_catch = model.state_at(&throw.launch, throw.catch_secs).unwrap();
@@ -455,6 +462,30 @@ fn a_nominal_flying_throw_is_caught_within_limits_with_the_ball_in_view() {
     );
     assert_caught_in_view(&outcome, &run);
     assert_back_at_rest_and_ready(&run);
+}
+
+#[test]
+fn a_ball_lost_from_view_just_before_the_catch_is_caught_on_the_last_plan() {
+    // No final estimate: the detections and the estimates stop 0.2 s before the catch, within
+    // the commit horizon, as when the ball grows too large for the detector.
+    let mut throw = flying(START_NANOS + 100_000_000);
+    // The estimates converge as the ball goes blind, but none of them is final.
+    throw.final_after_secs = throw.catch_secs - 0.2;
+    throw.blind_after_secs = Some(throw.final_after_secs);
+    let (outcome, run) = single(throw, Servo::Ideal, ready_pose());
+    assert!(
+        run.phases_seen.contains(&Phase::Catching),
+        "{:?}",
+        run.phases_seen
+    );
+    assert!(outcome.closed_before_catch, "{outcome:?}");
+    // Within the capture volume's narrowest half-width (2.5 cm along the fingers): the axis is
+    // aligned for the catch later than after a final estimate, so less tightly than nominal.
+    assert!(
+        outcome.miss_m < 0.025,
+        "grasp point {} m from the ball",
+        outcome.miss_m
+    );
 }
 
 #[test]
