@@ -117,6 +117,9 @@ pub struct ThrowRecord {
     pub frames: u32,
     /// Frames with a ball detected.
     pub frames_with_ball: u32,
+    /// Frames after the release with the whole ball in the image (ground truth, at the
+    /// exposure's middle), before the judgement.
+    pub frames_in_view: u32,
     /// Every estimate the controller received, graded.
     pub estimates: Vec<EstimateGrade>,
     /// Every time the C4G left open mode (a safety stop): seconds after release, and why.
@@ -234,6 +237,7 @@ pub fn run_throw(
         measurements_rejected: 0,
         frames: 0,
         frames_with_ball: 0,
+        frames_in_view: 0,
         estimates: Vec::new(),
         drive_offs: Vec::new(),
     };
@@ -362,6 +366,10 @@ pub fn run_throw(
             if request.exposure_start_nanos >= release_nanos && judged.is_none() {
                 record.frames += 1;
                 record.frames_with_ball += u32::from(detection.circle_count > 0);
+                let seen = window
+                    .get(window.len() / 2)
+                    .is_some_and(|s| fully_in_view(&camera, s));
+                record.frames_in_view += u32::from(seen);
             }
             detections_in_flight.push_back((due, detection));
         }
@@ -454,6 +462,25 @@ fn watch_pose(
         .clik(&target, default_joints, &ClikOptions::default())
         .map_err(|e| anyhow::anyhow!("no ready pose watching {watch:?}: {e}"))?;
     Ok(solution.q)
+}
+
+/// Whether the whole ball of a sample is in the image, in front of the camera.
+fn fully_in_view(camera: &CameraIntrinsics, sample: &SceneSample) -> bool {
+    let Some(ball) = sample.ball else {
+        return false;
+    };
+    let in_camera = sample
+        .world_from_camera
+        .inverse_transform_point(&Point3::from(ball.centre_in_world));
+    let Some(centre) = camera.project(&in_camera) else {
+        return false;
+    };
+    let radius = camera.apparent_radius_px(ball.radius_m, in_camera.z);
+    let (w, h) = (f64::from(camera.width_px), f64::from(camera.height_px));
+    centre.x - radius >= -0.5
+        && centre.y - radius >= -0.5
+        && centre.x + radius <= w - 0.5
+        && centre.y + radius <= h - 0.5
 }
 
 /// Grades an estimate the controller received at `received_nanos` against ground truth.

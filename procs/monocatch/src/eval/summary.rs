@@ -225,6 +225,7 @@ mod tests {
             measurements_rejected: 10,
             frames: 100,
             frames_with_ball: 100,
+            frames_in_view: 100,
             estimates: Vec::new(),
             drive_offs: Vec::new(),
         }
