@@ -188,11 +188,14 @@ impl CatchSelector {
         let config = self.config;
         let centre = Point3::from(Vector3::from(config.workspace_centre_in_world));
         let step = config.step_secs.max(1e-3);
-        // The first candidate can be far from the arm's pose: more steps than a warm start needs.
-        let options = ClikOptions {
+        // The first candidate can be far from the arm's pose: more steps than the warm starts
+        // from a solved neighbour need.
+        let first_options = ClikOptions {
             max_iterations: 1000,
             ..ClikOptions::default()
         };
+        let warm_options = ClikOptions::default();
+        let mut entered = false;
         let mut state = BallState::launch(*p0, *v0);
         let mut t = (now_secs + config.min_lead_secs).max(0.0);
         let mut q_warm = *q_now;
@@ -206,8 +209,13 @@ impl CatchSelector {
                 || state.position.x < config.min_catch_x_m
                 || speed < 1e-6
             {
+                // Once the ball has passed the front of the workspace, nothing later is.
+                if entered {
+                    break;
+                }
                 continue;
             }
+            entered = true;
             tried += 1;
             let approach = Unit::new_normalize(-state.velocity);
             let camera_in_world =
@@ -216,7 +224,12 @@ impl CatchSelector {
                 position_in_world: camera_in_world,
                 approach_in_world: approach,
             };
-            let Ok(solution) = self.robot.clik(&target, &q_warm, &options) else {
+            let options = if self.candidates.is_empty() {
+                &first_options
+            } else {
+                &warm_options
+            };
+            let Ok(solution) = self.robot.clik(&target, &q_warm, options) else {
                 continue;
             };
             if self.robot.check_positions(&solution.q).is_err() {

@@ -283,12 +283,13 @@ fn with_the_arms_joints_the_catch_is_a_reachable_point_of_the_path_in_front_of_t
         ),
         approach_in_world: approach,
     };
+    // From the ready pose the target is far: more steps than CLIK's default.
+    let options = ClikOptions {
+        max_iterations: 1000,
+        ..ClikOptions::default()
+    };
     let solution = robot
-        .clik(
-            &target,
-            &JointVector::from(READY_JOINTS),
-            &ClikOptions::default(),
-        )
+        .clik(&target, &JointVector::from(READY_JOINTS), &options)
         .expect("a reachable catch");
     robot.check_positions(&solution.q).unwrap();
 }
