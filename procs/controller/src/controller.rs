@@ -652,15 +652,24 @@ impl Controller {
             }
         }
         if estimate.is_final() {
-            if let Reference::Replanned(path) = self.reference {
-                self.throw.catch = Some(CatchPlan {
-                    end_secs: path.end_secs,
-                    optical_axis,
-                });
-                self.phase = Phase::Catching;
-            } else {
-                self.phase = Phase::Stopping(StopReason::NoCatchPoint);
+            match self.planned_catch() {
+                Some(plan) => {
+                    self.throw.catch = Some(plan);
+                    self.phase = Phase::Catching;
+                }
+                None => self.phase = Phase::Stopping(StopReason::NoCatchPoint),
             }
+        }
+    }
+
+    /// The catch of the path in use, if it is a replanned one.
+    fn planned_catch(&self) -> Option<CatchPlan> {
+        match (self.reference, self.throw.planned_axis) {
+            (Reference::Replanned(path), Some(optical_axis)) => Some(CatchPlan {
+                end_secs: path.end_secs,
+                optical_axis,
+            }),
+            _ => None,
         }
     }
 
@@ -683,17 +692,9 @@ impl Controller {
                         .is_some_and(|first| t - first > self.config.first_estimate_timeout_secs);
                 // Near the gripper the ball is too large and fast for the camera: once the
                 // catch is this close, the last plan is the final one.
-                let committed = match (self.reference, self.throw.planned_axis) {
-                    (Reference::Replanned(path), Some(optical_axis))
-                        if path.end_secs - t <= self.config.commit_horizon_secs =>
-                    {
-                        Some(CatchPlan {
-                            end_secs: path.end_secs,
-                            optical_axis,
-                        })
-                    }
-                    _ => None,
-                };
+                let committed = self
+                    .planned_catch()
+                    .filter(|plan| plan.end_secs - t <= self.config.commit_horizon_secs);
                 // So close, a detection missing for a frame or two already means the ball is
                 // out of the detector's reach, and every cycle of alignment counts.
                 let unseen = self
