@@ -16,6 +16,11 @@
 //! acceleration is at an end. If `‖p̈_c,d‖ > a_max` the catch time (counted from now) becomes
 //! `t̄× = t×·√(‖p̈_c,d‖/a_max)`; if `‖v×‖ > v_max` the arrival velocity becomes
 //! `v̄× = v_max·v×/‖v×‖` and the time is scaled likewise, `t̄× = t×·‖v×‖/v_max`.
+//!
+//! A scaled time is a gripper arriving after the ball has passed, so the selection prefers the
+//! candidates that need none for the acceleration: those whose cubic, with the reduced arrival
+//! velocity `v̄×`, stays within `a_max` (the velocity's own scaling, `‖v×‖/v_max` ≈ 12 for a
+//! thrown ball, would otherwise rule out every candidate).
 
 use nalgebra::{Point3, Unit, Vector3};
 use serde::{Deserialize, Serialize};
@@ -35,7 +40,10 @@ pub struct SelectionConfig {
     pub ball_from_camera_m: f64,
     /// Centre of the arm's reachable workspace, world frame (m).
     pub workspace_centre_in_world: [f64; 3],
-    /// Radius of that workspace (m).
+    /// Radius of that workspace (m), around the ball's centre: 1.6, the camera's reach of about
+    /// 1.45 m from the shoulder plus the grasp offset in front of it. (At 1.4 the sphere cut
+    /// off the best-conditioned catches in front of a stretched arm: 5 of 16 flying throws
+    /// caught in lockstep against 9.)
     pub workspace_radius_m: f64,
     /// Nearest catch to the arm along world x (m): the front of the workspace, facing the
     /// thrower. The sphere above also reaches behind the arm, where the camera would have to
@@ -62,7 +70,7 @@ impl Default for SelectionConfig {
             joint_limit_weight: 0.5,
             ball_from_camera_m: 0.12,
             workspace_centre_in_world: [0.0, 0.0, 0.85],
-            workspace_radius_m: 1.4,
+            workspace_radius_m: 1.6,
             min_catch_x_m: 1.0,
             min_lead_secs: 0.1,
             max_acceleration_mps2: 10.0,
@@ -124,19 +132,20 @@ pub struct CameraMotion {
     pub velocity_in_world: Vector3<f64>,
 }
 
-/// One candidate that CLIK solved: (time, ball, velocity, approach, camera, q,
-/// manipulability, joint-limit distance, time-scaling ratio `t̄×/t×`).
-type Candidate = (
-    f64,
-    Point3<f64>,
-    Vector3<f64>,
-    Unit<Vector3<f64>>,
-    Point3<f64>,
-    JointVector,
-    f64,
-    f64,
-    f64,
-);
+/// One candidate that CLIK solved.
+#[derive(Debug, Clone, Copy)]
+struct Candidate {
+    time_secs: f64,
+    ball_in_world: Point3<f64>,
+    ball_velocity_in_world: Vector3<f64>,
+    approach_in_world: Unit<Vector3<f64>>,
+    camera_in_world: Point3<f64>,
+    q: JointVector,
+    manipulability: f64,
+    joint_limit_distance: f64,
+    /// Peak acceleration of the camera's cubic to it over `a_max`: in time when at most 1.
+    acceleration_ratio: f64,
+}
 
 /// The catch point selection of V-E with its candidate buffer, so that selecting on every
 /// estimate allocates nothing.
@@ -171,9 +180,8 @@ impl CatchSelector {
     /// min_lead_secs` to `horizon_secs`, CLIK warm-started from `q_now`.
     ///
     /// The quality `Q` decides among the candidates the camera reaches in time from its state
-    /// `camera` (those V-E's time scaling leaves unchanged): a better-conditioned point the arm
-    /// reaches late is a miss. When no candidate is reached in time, the one needing the least
-    /// scaling is taken.
+    /// `camera` (module docs): a better-conditioned point the arm reaches late is a miss. When
+    /// no candidate is reached in time, the one needing the least acceleration is taken.
     #[allow(clippy::too_many_arguments)] // the paper's inputs, each distinct
     pub fn select(
         &mut self,
@@ -236,54 +244,62 @@ impl CatchSelector {
                 continue;
             }
             q_warm = solution.q;
-            let to_go = state.time_secs - now_secs;
-            let (scaled, _) = scale_time(to_go, camera, &camera_in_world, &state.velocity, &config);
-            self.candidates.push((
-                state.time_secs,
-                state.position,
-                state.velocity,
-                approach,
+            let to_go = (state.time_secs - now_secs).max(1e-6);
+            let arrival = if speed > config.max_velocity_mps {
+                state.velocity * (config.max_velocity_mps / speed)
+            } else {
+                state.velocity
+            };
+            let acceleration = planned_peak_acceleration(to_go, camera, &camera_in_world, &arrival);
+            self.candidates.push(Candidate {
+                time_secs: state.time_secs,
+                ball_in_world: state.position,
+                ball_velocity_in_world: state.velocity,
+                approach_in_world: approach,
                 camera_in_world,
-                solution.q,
-                self.robot.manipulability(&solution.q),
-                self.robot.joint_limit_distance(&solution.q),
-                scaled / to_go.max(1e-6),
-            ));
+                q: solution.q,
+                manipulability: self.robot.manipulability(&solution.q),
+                joint_limit_distance: self.robot.joint_limit_distance(&solution.q),
+                acceleration_ratio: acceleration / config.max_acceleration_mps2,
+            });
         }
         let max_manipulability = self
             .candidates
             .iter()
-            .map(|c| c.6)
+            .map(|c| c.manipulability)
             .fold(0.0_f64, f64::max)
             .max(f64::MIN_POSITIVE);
         let alpha = config.joint_limit_weight.clamp(0.0, 1.0);
-        let quality =
-            |c: &Candidate| alpha * (1.0 + 8.0 * c.7) + (1.0 - alpha) * c.6 / max_manipulability;
-        let in_time = |c: &&Candidate| c.8 <= 1.0 + 1e-9;
+        let quality = |c: &Candidate| {
+            alpha * (1.0 + 8.0 * c.joint_limit_distance)
+                + (1.0 - alpha) * c.manipulability / max_manipulability
+        };
+        let in_time = |c: &&Candidate| c.acceleration_ratio <= 1.0 + 1e-9;
         let best = if self.candidates.iter().any(|c| in_time(&c)) {
             self.candidates
                 .iter()
                 .filter(in_time)
                 .max_by(|a, b| quality(a).total_cmp(&quality(b)))
         } else {
-            self.candidates.iter().min_by(|a, b| a.8.total_cmp(&b.8))
+            self.candidates
+                .iter()
+                .min_by(|a, b| a.acceleration_ratio.total_cmp(&b.acceleration_ratio))
         }
         .ok_or(SelectionError::Unreachable { candidates: tried })?;
-        let (time_secs, ball, velocity, approach, camera_in_world, q, ..) = *best;
         let (scaled, arrival) = scale_time(
-            time_secs - now_secs,
+            best.time_secs - now_secs,
             camera,
-            &camera_in_world,
-            &velocity,
+            &best.camera_in_world,
+            &best.ball_velocity_in_world,
             &config,
         );
         Ok(CatchPoint {
-            time_secs,
-            ball_in_world: ball,
-            ball_velocity_in_world: velocity,
-            approach_in_world: approach,
-            camera_in_world,
-            q,
+            time_secs: best.time_secs,
+            ball_in_world: best.ball_in_world,
+            ball_velocity_in_world: best.ball_velocity_in_world,
+            approach_in_world: best.approach_in_world,
+            camera_in_world: best.camera_in_world,
+            q: best.q,
             quality: quality(best),
             scaled_time_secs: now_secs + scaled,
             arrival_velocity_in_world: arrival,

@@ -35,6 +35,20 @@ fn selected_catch_points_are_reachable_within_joint_limits_and_on_the_path() {
             continue;
         };
         selected += 1;
+        // The arm gets there in time: the camera's cubic to it, arriving at the reduced
+        // velocity, stays within a_max.
+        let arrival = chosen.ball_velocity_in_world
+            * (config.max_velocity_mps / chosen.ball_velocity_in_world.norm()).min(1.0);
+        let peak = planned_peak_acceleration(
+            chosen.time_secs - now,
+            &camera,
+            &chosen.camera_in_world,
+            &arrival,
+        );
+        assert!(
+            peak <= config.max_acceleration_mps2 * (1.0 + 1e-9),
+            "{peak} m/s²"
+        );
         robot.check_positions(&chosen.q).unwrap();
         let pose = robot.world_from_camera(&chosen.q);
         let reached = Point3::from(pose.translation.vector);
