@@ -71,7 +71,11 @@ pub struct ControllerConfig {
     /// edge of the workspace swings out towards the stretched elbow to come back at speed, which
     /// the arm's accelerations cannot follow (a 3 cm miss in the closed loop, 7 mm at 0.5).
     pub max_cartesian_velocity_mps: f64,
-    /// Length of the initial baseline (V-A), m. Paper: 0.5.
+    /// Length of the initial baseline (V-A), m. Paper: 0.5; here 0.15. The camera's catch
+    /// positions facing the thrower lie in a shell some 30 cm deep in front of the arm, and the
+    /// first estimate comes mid-baseline: after 0.5 m the camera is up to 0.8 m from a catch a
+    /// third of a second away, beyond what its accelerations reach in time (lockstep, 8 throws
+    /// without spin lift: 0 caught at 0.5 m, 4 at 0.15 m; the estimates are as good).
     pub baseline_length_m: f64,
     /// Duration of the initial baseline (V-A), s. Paper: 0.5.
     pub baseline_duration_secs: f64,
@@ -99,8 +103,11 @@ pub struct ControllerConfig {
     pub first_estimate_timeout_secs: f64,
     /// No replanning closer than this to the catch time (s): the path in use is kept.
     pub min_replan_horizon_secs: f64,
-    /// Time the gripper takes to close (s): it is commanded that long before the catch.
+    /// Time the gripper takes to close (s).
     pub gripper_closing_secs: f64,
+    /// Gap between the open fingers (m): the closing fingers narrow below the ball's diameter
+    /// before they are shut, which times the close (see `Controller`'s module docs).
+    pub gripper_opening_m: f64,
     /// Distance from the camera's origin to the grasp centre between the fingers, along the
     /// optical axis (m): the camera aims to be this far behind the catch point.
     pub grasp_offset_m: f64,
@@ -146,7 +153,7 @@ impl Default for ControllerConfig {
             joint_acceleration_share: 0.9,
             max_cartesian_acceleration_mps2: 25.0,
             max_cartesian_velocity_mps: 0.5,
-            baseline_length_m: 0.5,
+            baseline_length_m: 0.15,
             baseline_duration_secs: 0.5,
             baseline_preferred_direction: [0.0, 1.0, 0.0],
             prior_ball_position_m: [6.5, 0.0, 1.6],
@@ -158,6 +165,7 @@ impl Default for ControllerConfig {
             first_estimate_timeout_secs: 1.0,
             min_replan_horizon_secs: 0.03,
             gripper_closing_secs: 0.05,
+            gripper_opening_m: 0.14,
             grasp_offset_m: 0.12,
             follow_through_secs: 0.3,
             follow_through_max_distance_m: 0.3,
@@ -268,6 +276,7 @@ impl ControllerConfig {
                 self.max_cartesian_velocity_mps,
             ),
             ("baseline_duration_secs", self.baseline_duration_secs),
+            ("gripper_opening_m", self.gripper_opening_m),
             ("detection_fresh_secs", self.detection_fresh_secs),
             ("ball_lost_secs", self.ball_lost_secs),
             ("commit_horizon_secs", self.commit_horizon_secs),
@@ -377,7 +386,7 @@ mod tests {
     }
 
     #[test]
-    fn empty_text_gives_the_paper_defaults() {
+    fn empty_text_gives_the_paper_gains_and_the_documented_baseline() {
         let sut = ControllerConfig::from_toml_str("").unwrap();
         assert_eq!(sut, ControllerConfig::default());
         assert_eq!(sut.translation_gain_per_s, [500.0; 3]);
@@ -389,9 +398,10 @@ mod tests {
             ),
             (200.0, 10.0, 100.0)
         );
+        // The paper's 500 ms, over 15 cm rather than its 50 (see the field's docs).
         assert_eq!(
             (sut.baseline_length_m, sut.baseline_duration_secs),
-            (0.5, 0.5)
+            (0.15, 0.5)
         );
     }
 

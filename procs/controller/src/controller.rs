@@ -8,6 +8,15 @@
 //! Tracking, a lost ball or stopped estimates lead to [`Phase::Stopping`]: the desired joint
 //! velocity becomes zero and the limiter brings the arm to rest within its acceleration limits.
 //!
+//! **When to close.** The paper closes the gripper early by its closing time, so that it is
+//! shut at the catch. But closing fingers narrow below the ball's diameter `d` long before they
+//! are shut — after `(1 − d/opening)` of the closing time, 39% for the default 14 cm gap and
+//! 8.5 cm ball — and a ball arriving at 6 m/s relative to the gripper covers the whole closing
+//! time's 30 cm in the meantime: it would meet the fingertips, not pass between them. So the
+//! close goes out `(1 − d/opening)·closing` before the catch time: the gap is the ball's
+//! diameter when its centre reaches the grasp centre, between the fingers; the ball then stops
+//! on the palm and the fingers finish closing around it.
+//!
 //! **A sequence of throws.** Once `Done`, or stopped for any reason but a requested one, the arm
 //! rests for `return_after_secs` (holding a caught ball), then [`Phase::Returning`] brings it back
 //! in joint space to the ready pose (the joints of the first cycle, or `ready_joints`) within its
@@ -147,6 +156,8 @@ pub struct Command {
 struct CatchPlan {
     /// `t_f` (s).
     end_secs: f64,
+    /// When the close is commanded (s; module docs).
+    close_secs: f64,
     /// Desired optical axis (world, unit).
     optical_axis: Vector3<f64>,
 }
@@ -667,10 +678,18 @@ impl Controller {
         match (self.reference, self.throw.planned_axis) {
             (Reference::Replanned(path), Some(optical_axis)) => Some(CatchPlan {
                 end_secs: path.end_secs,
+                close_secs: path.end_secs - self.close_lead_secs(),
                 optical_axis,
             }),
             _ => None,
         }
+    }
+
+    /// How long before the catch time the close is commanded (module docs).
+    fn close_lead_secs(&self) -> f64 {
+        let diameter = self.config.flight.ball_diameter_m;
+        self.config.gripper_closing_secs
+            * (1.0 - diameter / self.config.gripper_opening_m).clamp(0.0, 1.0)
     }
 
     /// Timeouts, the gripper and the end of the path.
@@ -716,7 +735,7 @@ impl Controller {
                 let Some(plan) = self.throw.catch else {
                     return;
                 };
-                if t >= plan.end_secs - self.config.gripper_closing_secs {
+                if t >= plan.close_secs {
                     self.gripper = GripperAction::Close;
                 }
                 if t >= plan.end_secs {
