@@ -2,7 +2,8 @@
 //!
 //! - eq. 9, drag-free: `p(t) = p₀ + v₀·t + ½·g·t²` ([`drag_free_position`]);
 //! - eq. 12, with quadratic air drag: `p̈ = g − k·‖ṗ‖·ṗ`, `k = c_w·π·d_b²·ρ_a / (8·m_b)`;
-//! - eq. 13, bounce on the floor: `v_out = K_b·v_in + b_b`.
+//! - eq. 13, bounce on the floor: `v_out = K_b·v_in + b_b`;
+//! - beyond the paper, spin lift: `+ m·(ω × ṗ)` with a constant spin `ω` (below).
 //!
 //! [`BallisticModel::advance`] integrates eq. 12 with a fixed-step RK4 over `(t_{k−1}, t_k]`,
 //! one sample interval after the other as the paper does, locates each floor impact inside its
@@ -31,6 +32,14 @@
 //! be four times too strong (k = 0.21 m⁻¹ for the paper's ball, a terminal speed of 6.9 m/s). We
 //! use the cross-section `A = π·d_b²/4`: `k = c_w·π·d_b²·ρ_a / (8·m_b)` = 0.0516 m⁻¹ for the
 //! paper's 8.5 cm, 32 g ball with c_w = 0.45 and ρ_a = 1.293 kg/m³.
+//!
+//! **Spin lift** (beyond the paper). A spinning ball feels the Magnus force `½·ρ_a·A·C_L·‖ṗ‖²`
+//! across its path, and for the slow spins of a throw `C_L ≈ c_L·S` with the spin ratio
+//! `S = r·‖ω⊥‖/‖ṗ‖`. Together: the acceleration `m·(ω × ṗ)`, linear in both, with
+//! `m = c_L·ρ_a·π·d_b³ / (16·m_b)` ([`FlightConfig::lift_slope`] is `c_L`). The spin is part of
+//! the state ([`BallState::spin_rad_s`]) and constant in flight; a bounce's friction changes it in
+//! ways eq. 13 does not describe, so the model forgets it at an impact. A state launched without
+//! spin follows the paper's eq. 12 exactly.
 //!
 //! **Landing.** A bounce that sends the ball up slower than [`FlightConfig::landing_speed_mps`]
 //! leaves it on the floor ([`FlightPhase::Grounded`]): it then slides along the floor under drag
@@ -84,6 +93,9 @@ pub struct FlightConfig {
     pub bounce_offset_mps: [f64; 3],
     /// A bounce leaving the floor slower than this (m/s) lands the ball instead (it slides on).
     pub landing_speed_mps: f64,
+    /// Slope `c_L` of the lift coefficient against the spin ratio (spin lift, module docs);
+    /// 1.0 is the textbook value for a smooth ball at low spin. It acts only on a spinning state.
+    pub lift_slope: f64,
     /// Longest RK4 step (s). Each sample interval is split into equal steps no longer than this.
     /// RK4 integrates the drag-free part exactly, and the paper's weak drag (k·v ≈ 0.3 s⁻¹)
     /// leaves an error below 10⁻¹⁰ m over a 1 s throw at 10 ms, i.e. one step per frame at
@@ -103,6 +115,7 @@ impl Default for FlightConfig {
             bounce_gain: [0.55, 0.2, -0.785],
             bounce_offset_mps: [0.0, 0.0, 0.0],
             landing_speed_mps: 0.15,
+            lift_slope: 1.0,
             max_step_secs: 0.01,
         }
     }
@@ -169,6 +182,8 @@ pub struct BallState {
     pub bounces: u32,
     /// Time of the latest floor impact (s since `t₀`), if any.
     pub last_impact_secs: Option<f64>,
+    /// Spin `ω`, world frame (rad/s): the lift's, constant in flight, zero after a bounce.
+    pub spin_rad_s: Vector3<f64>,
 }
 
 impl BallState {
@@ -181,6 +196,15 @@ impl BallState {
             phase: FlightPhase::Airborne,
             bounces: 0,
             last_impact_secs: None,
+            spin_rad_s: Vector3::zeros(),
+        }
+    }
+
+    /// The ball at `t₀ = 0`, in flight, at `p0` with velocity `v0` and spin `spin`.
+    pub fn launch_spinning(p0: Point3<f64>, v0: Vector3<f64>, spin: Vector3<f64>) -> Self {
+        Self {
+            spin_rad_s: spin,
+            ..Self::launch(p0, v0)
         }
     }
 }
@@ -250,6 +274,7 @@ const MAX_BOUNCES_PER_STEP: u32 = 8;
 pub struct BallisticModel {
     gravity: Vector3<f64>,
     drag_per_m: f64,
+    lift_per_rad: f64,
     contact_height_m: f64,
     bounce_gain: Vector3<f64>,
     bounce_offset_mps: Vector3<f64>,
@@ -308,10 +333,12 @@ impl BallisticModel {
         }
         let landing = non_negative("landing_speed_mps", config.landing_speed_mps)?;
         let step = positive("max_step_secs", config.max_step_secs)?;
+        let lift = non_negative("lift_slope", config.lift_slope)?;
         Ok(Self {
             gravity: Vector3::new(0.0, 0.0, -g),
             // ½·ρ_a·c_w·(π·d_b²/4) / m_b, see the module documentation.
             drag_per_m: c_w * std::f64::consts::PI * diameter * diameter * rho / (8.0 * mass),
+            lift_per_rad: lift * rho * std::f64::consts::PI * diameter.powi(3) / (16.0 * mass),
             contact_height_m: floor + 0.5 * diameter,
             bounce_gain: Vector3::from(config.bounce_gain),
             bounce_offset_mps: Vector3::from(config.bounce_offset_mps),
@@ -335,11 +362,22 @@ impl BallisticModel {
         self.contact_height_m
     }
 
-    /// Eq. 12: `p̈ = g − k·‖ṗ‖·ṗ` in flight; on the floor the drag alone, horizontally.
-    pub fn acceleration(&self, velocity: &Vector3<f64>, phase: FlightPhase) -> Vector3<f64> {
+    /// The spin lift's factor `m = c_L·ρ_a·π·d_b³ / (16·m_b)` (module docs), m/rad.
+    pub fn lift_per_rad(&self) -> f64 {
+        self.lift_per_rad
+    }
+
+    /// Eq. 12: `p̈ = g − k·‖ṗ‖·ṗ` in flight, plus the spin lift `m·(ω × ṗ)`; on the floor the
+    /// drag alone, horizontally.
+    pub fn acceleration(
+        &self,
+        velocity: &Vector3<f64>,
+        spin: &Vector3<f64>,
+        phase: FlightPhase,
+    ) -> Vector3<f64> {
         let drag = velocity * (-self.drag_per_m * velocity.norm());
         match phase {
-            FlightPhase::Airborne => self.gravity + drag,
+            FlightPhase::Airborne => self.gravity + drag + spin.cross(velocity) * self.lift_per_rad,
             FlightPhase::Grounded => Vector3::new(drag.x, drag.y, 0.0),
         }
     }
@@ -364,7 +402,8 @@ impl BallisticModel {
         }
         let finite = state.time_secs.is_finite()
             && state.position.iter().all(|v| v.is_finite())
-            && state.velocity.iter().all(|v| v.is_finite());
+            && state.velocity.iter().all(|v| v.is_finite())
+            && state.spin_rad_s.iter().all(|v| v.is_finite());
         if !finite {
             return Err(AdvanceError::NotFiniteState {
                 time_secs: state.time_secs,
@@ -423,6 +462,7 @@ impl BallisticModel {
             bounces_here += 1;
             state.bounces += 1;
             state.last_impact_secs = Some(state.time_secs + tau);
+            state.spin_rad_s = Vector3::zeros();
             if velocity.z <= self.landing_speed_mps || bounces_here >= MAX_BOUNCES_PER_STEP {
                 velocity.z = 0.0;
                 state.phase = FlightPhase::Grounded;
@@ -472,15 +512,15 @@ impl BallisticModel {
 
     /// One classic RK4 step of `h` from `state` (position, velocity at its end).
     fn rk4(&self, state: &BallState, h: f64) -> (Point3<f64>, Vector3<f64>) {
-        let phase = state.phase;
+        let (phase, spin) = (state.phase, state.spin_rad_s);
         let v1 = state.velocity;
-        let a1 = self.acceleration(&v1, phase);
+        let a1 = self.acceleration(&v1, &spin, phase);
         let v2 = v1 + a1 * (0.5 * h);
-        let a2 = self.acceleration(&v2, phase);
+        let a2 = self.acceleration(&v2, &spin, phase);
         let v3 = v1 + a2 * (0.5 * h);
-        let a3 = self.acceleration(&v3, phase);
+        let a3 = self.acceleration(&v3, &spin, phase);
         let v4 = v1 + a3 * h;
-        let a4 = self.acceleration(&v4, phase);
+        let a4 = self.acceleration(&v4, &spin, phase);
         let position = state.position + (v1 + v2 * 2.0 + v3 * 2.0 + v4) * (h / 6.0);
         let velocity = v1 + (a1 + a2 * 2.0 + a3 * 2.0 + a4) * (h / 6.0);
         (position, velocity)

@@ -38,16 +38,17 @@ fn rk4(
     model: &BallisticModel,
     p: &Point3<f64>,
     v: &Vector3<f64>,
+    spin: &Vector3<f64>,
     phase: FlightPhase,
     h: f64,
 ) -> (Point3<f64>, Vector3<f64>) {
-    let a1 = model.acceleration(v, phase);
+    let a1 = model.acceleration(v, spin, phase);
     let v2 = v + a1 * (0.5 * h);
-    let a2 = model.acceleration(&v2, phase);
+    let a2 = model.acceleration(&v2, spin, phase);
     let v3 = v + a2 * (0.5 * h);
-    let a3 = model.acceleration(&v3, phase);
+    let a3 = model.acceleration(&v3, spin, phase);
     let v4 = v + a3 * h;
-    let a4 = model.acceleration(&v4, phase);
+    let a4 = model.acceleration(&v4, spin, phase);
     (
         p + (v + v2 * 2.0 + v3 * 2.0 + v4) * (h / 6.0),
         v + (a1 + a2 * 2.0 + a3 * 2.0 + a4) * (h / 6.0),
@@ -91,12 +92,13 @@ pub fn rewind(
     }
     let contact = model.contact_height_m();
     let (mut p, mut v, mut t) = (state.position, state.velocity, state.time_secs);
+    let mut spin = state.spin_rad_s;
     if state.phase == FlightPhase::Grounded {
         // Back along the floor to the landing impact, then out of it.
         let impact = state.last_impact_secs.unwrap_or(to_secs).max(to_secs);
         while t > impact {
             let h = (t - impact).min(STEP_SECS);
-            (p, v) = rk4(model, &p, &v, FlightPhase::Grounded, -h);
+            (p, v) = rk4(model, &p, &v, &spin, FlightPhase::Grounded, -h);
             t -= h;
         }
         if t > to_secs {
@@ -106,7 +108,7 @@ pub fn rewind(
     }
     while t > to_secs {
         let h = (t - to_secs).min(STEP_SECS);
-        let (trial_p, trial_v) = rk4(model, &p, &v, FlightPhase::Airborne, -h);
+        let (trial_p, trial_v) = rk4(model, &p, &v, &spin, FlightPhase::Airborne, -h);
         if !(p.z >= contact && trial_p.z < contact) {
             (p, v, t) = (trial_p, trial_v, t - h);
             continue;
@@ -115,15 +117,17 @@ pub fn rewind(
         let (mut low, mut high) = (0.0, h);
         for _ in 0..60 {
             let mid = 0.5 * (low + high);
-            if rk4(model, &p, &v, FlightPhase::Airborne, -mid).0.z >= contact {
+            if rk4(model, &p, &v, &spin, FlightPhase::Airborne, -mid).0.z >= contact {
                 low = mid;
             } else {
                 high = mid;
             }
         }
-        let (impact_p, impact_v) = rk4(model, &p, &v, FlightPhase::Airborne, -low);
+        let (impact_p, impact_v) = rk4(model, &p, &v, &spin, FlightPhase::Airborne, -low);
         p = Point3::new(impact_p.x, impact_p.y, contact);
         v = unbounce(model, &impact_v)?;
+        // The spin before an impact is not known (the model forgets it there): none.
+        spin = Vector3::zeros();
         // Before the impact the ball came down to it: followed backwards it rises, so the next
         // step starts at the contact height going up and finds no crossing there.
         t -= low;
