@@ -182,9 +182,10 @@ def main():
     fit = least_squares(residuals, start, method="lm", args=data, xtol=1e-10, ftol=1e-10)
     scipy_secs = time.perf_counter() - started
 
-    # The covariance (beyond the paper, off by default) says what "within the noise" means.
+    # The covariance (beyond the paper, off by default) says what "within the noise" means; the
+    # spin (beyond the paper, on by default) is left out, so that both solve eq. 10 as printed.
     config = tempfile.NamedTemporaryFile("w", suffix=".toml", delete=False)
-    config.write("[paper]\ncovariance = true\n")
+    config.write("[paper]\ncovariance = true\n[paper.refine.spin]\nenabled = false\n")
     config.close()
     run = subprocess.run([binary, "estimate", path, "--impl", "paper", "--config", config.name],
                          capture_output=True, text=True, check=True)

@@ -516,7 +516,7 @@ fn the_catch_survives_a_lagging_servo_with_a_cycle_of_delay() {
 }
 
 #[test]
-#[ignore = "not achieved yet: the ball stays mostly in view (13 of 90 frames out) but the \
+#[ignore = "not achieved yet: the ball stays in view (0 of 90 frames out) but the \
             grasp point misses by 9 cm; the catch after a bounce needs a steeper approach than \
             the arm's accelerations (commanded at 90 % of the joints' limits, 1.8 m/s² on the \
             track) give within the time left after the bounce"]

@@ -23,7 +23,11 @@ fn update(c: &mut Criterion) {
         let secs = count as f64 / common::FRAME_RATE_HZ + 0.2;
         let target = nalgebra::Point3::new(common::GOAL_X_M, 0.1, 1.0);
         let v0 = common::aim(&throw.model, p0, target, secs);
-        throw.truth = common::Truth::Flight { p0, v0 };
+        throw.truth = common::Truth::Flight {
+            p0,
+            v0,
+            spin: nalgebra::Vector3::zeros(),
+        };
         let noise = Noise {
             sigma_px: 0.2,
             outlier_fraction: 0.0,

@@ -148,7 +148,13 @@ impl LinearEstimator {
                 }
             }
             let (p0, v0) = solved?;
-            residual_norms(&self.model, &p0, &v0, &self.measurements, &mut self.norms).ok()?;
+            residual_norms(
+                &self.model,
+                &BallState::launch(p0, v0),
+                &self.measurements,
+                &mut self.norms,
+            )
+            .ok()?;
             rejected =
                 reliability_test(&self.norms, &mut self.active, &self.config.reliability).rejected;
             if !self.active[tested_before..].iter().any(|a| !a) {
@@ -200,18 +206,17 @@ impl LinearEstimator {
                 &self.model,
                 &self.measurements,
                 &self.active,
-                &p0,
-                &v0,
-                &RefineConfig::default(),
+                &BallState::launch(p0, v0),
+                &RefineConfig::without_spin(),
             )
-            .map(|p0_v0| EstimateCovariance {
-                p0_v0,
+            .map(|launch_covariance| EstimateCovariance {
+                launch: launch_covariance,
                 catch_point_m2: (motion != MotionClass::Rolling)
                     .then(|| {
                         catch_point_covariance(
                             &self.model,
                             &BallState::launch(p0, v0),
-                            &p0_v0,
+                            &launch_covariance,
                             catch_config.catch_plane_x_m,
                             catch_config,
                         )
@@ -224,6 +229,7 @@ impl LinearEstimator {
         Some(Estimate {
             p0_in_world: p0,
             v0_in_world: v0,
+            spin_in_world_rad_s: nalgebra::Vector3::zeros(),
             solution: Solution::Linear,
             motion,
             catch,

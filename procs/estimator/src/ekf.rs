@@ -25,7 +25,7 @@ use shared_types::flight::{BallState, BallisticModel, FlightConfig};
 use shared_types::messages::{EstimatorKind, MotionClass};
 
 use crate::catch::{CatchConfig, flight_crossing};
-use crate::covariance::{EstimateCovariance, catch_point_covariance};
+use crate::covariance::{EstimateCovariance, catch_point_covariance, without_spin};
 use crate::linear::{LinearConfig, fit_drag_free};
 use crate::measurement::Measurement;
 use crate::paper::{
@@ -194,13 +194,19 @@ impl EkfEstimator {
                 &self.model,
                 first,
                 &self.accepted[..n],
-                (p0, v0),
-                &RefineConfig::default(),
+                &BallState::launch(p0, v0),
+                &RefineConfig::without_spin(),
             )
             .ok()?;
             let (p0, v0) = (refined.p0_in_world, refined.v0_in_world);
             p0v0 = Some((p0, v0));
-            residual_norms(&self.model, &p0, &v0, first, &mut self.norms).ok()?;
+            residual_norms(
+                &self.model,
+                &BallState::launch(p0, v0),
+                first,
+                &mut self.norms,
+            )
+            .ok()?;
             let test = reliability_test(
                 &self.norms,
                 &mut self.accepted[..n],
@@ -342,7 +348,13 @@ impl EkfEstimator {
         .ok()?;
         // The flight residual on every measurement, from p₀, v₀, as the paper's estimator
         // computes it, so the rolling test compares like with like.
-        residual_norms(&self.model, &p0, &v0, &self.measurements, &mut self.norms).ok()?;
+        residual_norms(
+            &self.model,
+            &BallState::launch(p0, v0),
+            &self.measurements,
+            &mut self.norms,
+        )
+        .ok()?;
         let flight_residual_rms = rms_of_active(&self.norms, &self.accepted);
         let used = self.accepted.iter().filter(|a| **a).count();
         let rolling = self
@@ -385,14 +397,14 @@ impl EkfEstimator {
                 .map(|back| back * filter.covariance * back.transpose())
                 .filter(|c| c.iter().all(|v| v.is_finite()))
                 .map(|p0_v0| EstimateCovariance {
-                    p0_v0,
+                    launch: without_spin(&p0_v0),
                     catch_point_m2: (motion != MotionClass::Rolling
                         && state.position.x > plane_x_m)
                         .then(|| {
                             catch_point_covariance(
                                 &self.model,
                                 &state,
-                                &filter.covariance,
+                                &without_spin(&filter.covariance),
                                 plane_x_m,
                                 catch_config,
                             )
@@ -405,6 +417,7 @@ impl EkfEstimator {
         Some(Estimate {
             p0_in_world: p0,
             v0_in_world: v0,
+            spin_in_world_rad_s: Vector3::zeros(),
             solution: Solution::Filtered,
             motion,
             catch,

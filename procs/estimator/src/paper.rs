@@ -129,6 +129,8 @@ pub struct Estimate {
     pub p0_in_world: Point3<f64>,
     /// Ball velocity at `t₀`, world frame (m/s).
     pub v0_in_world: Vector3<f64>,
+    /// Ball spin, world frame (rad/s): zero unless the refinement estimates it.
+    pub spin_in_world_rad_s: Vector3<f64>,
     /// Where `p₀`, `v₀` came from.
     pub solution: Solution,
     /// Flying, bouncing or rolling.
@@ -174,9 +176,9 @@ pub struct Prediction {
 }
 
 impl Estimate {
-    /// The ball at `p₀`, `v₀`, time `t₀`.
+    /// The ball at `p₀`, `v₀` with its spin, time `t₀`.
     pub fn launch(&self) -> BallState {
-        BallState::launch(self.p0_in_world, self.v0_in_world)
+        BallState::launch_spinning(self.p0_in_world, self.v0_in_world, self.spin_in_world_rad_s)
     }
 
     /// The ball at `time_secs` (s since `t₀`): on the rolling path if the ball rolls, otherwise
@@ -422,7 +424,7 @@ impl PaperEstimator {
     fn estimate_now(&mut self, now_secs: f64) -> Option<Estimate> {
         let need = self.config.linear.min_measurements;
         let (start, mut solution) = match &self.estimate {
-            Some(e) => ((e.p0_in_world, e.v0_in_world), e.solution),
+            Some(e) => (e.launch(), e.solution),
             None if self.measurements.len() < need => {
                 self.pending = Pending::Collecting {
                     have: self.measurements.len(),
@@ -435,7 +437,10 @@ impl PaperEstimator {
                 &self.model.gravity(),
                 &self.config.linear,
             ) {
-                Ok(fit) => ((fit.p0_in_world, fit.v0_in_world), Solution::Linear),
+                Ok(fit) => (
+                    BallState::launch(fit.p0_in_world, fit.v0_in_world),
+                    Solution::Linear,
+                ),
                 Err(refusal) => {
                     self.pending = Pending::Refused(refusal);
                     return None;
@@ -445,7 +450,7 @@ impl PaperEstimator {
         // V-B and V-C: solve, test every measurement against the solution, and solve again
         // without the newly excluded ones (up to `passes` solves). A refuted flight model is
         // only evaluated, at its last estimate.
-        let mut p0v0 = start;
+        let mut launch = start;
         let mut used = 0;
         let mut rejected = 0;
         let mut flight_residual_rms = f64::INFINITY;
@@ -462,6 +467,14 @@ impl PaperEstimator {
         } else {
             self.config.reliability.passes.max(1)
         };
+        // The spin joins the unknowns only from a refined estimate on, whose reliability test
+        // has already left the gross outliers out: from the linear start, three more unknowns
+        // fit outliers as readily as lift.
+        let refine_config = if solution == Solution::Refined {
+            self.config.refine
+        } else {
+            RefineConfig::without_spin()
+        };
         for pass in 0..passes.max(1) {
             used = self.active.iter().filter(|a| **a).count();
             let solved = if pass < passes {
@@ -469,8 +482,8 @@ impl PaperEstimator {
                     &self.model,
                     &self.measurements,
                     &self.active,
-                    p0v0,
-                    &self.config.refine,
+                    &launch,
+                    &refine_config,
                 )
                 .map(Some)
             } else {
@@ -481,12 +494,15 @@ impl PaperEstimator {
                 Ok(Some(refined)) => {
                     self.last_refine_error = None;
                     solution = Solution::Refined;
-                    p0v0 = (refined.p0_in_world, refined.v0_in_world);
+                    launch = BallState::launch_spinning(
+                        refined.p0_in_world,
+                        refined.v0_in_world,
+                        refined.spin_in_world_rad_s,
+                    );
                 }
                 Err(error) => self.last_refine_error = Some(error),
             }
-            let (p0, v0) = p0v0;
-            match residual_norms(&self.model, &p0, &v0, &self.measurements, &mut self.norms) {
+            match residual_norms(&self.model, &launch, &self.measurements, &mut self.norms) {
                 Ok(state) => last_state = Some(state),
                 Err(_) => {
                     last_state = None;
@@ -503,7 +519,7 @@ impl PaperEstimator {
                 break;
             }
         }
-        let (p0, v0) = p0v0;
+        let (p0, v0) = (launch.position, launch.velocity);
         let rolling = self
             .rolling
             .run(
@@ -523,7 +539,7 @@ impl PaperEstimator {
             let plane_x_m = self.config.catch.catch_plane_x_m;
             let start = last_state
                 .filter(|s| s.position.x > plane_x_m)
-                .unwrap_or_else(|| BallState::launch(p0, v0));
+                .unwrap_or(launch);
             let (catch, bounces) =
                 flight_crossing(&self.model, &start, plane_x_m, &self.config.catch)
                     .unwrap_or((None, 0));
@@ -541,18 +557,17 @@ impl PaperEstimator {
                 &self.model,
                 &self.measurements,
                 &self.active,
-                &p0,
-                &v0,
-                &self.config.refine,
+                &launch,
+                &refine_config,
             )
-            .map(|p0_v0| EstimateCovariance {
-                p0_v0,
+            .map(|launch_covariance| EstimateCovariance {
+                launch: launch_covariance,
                 catch_point_m2: (motion != MotionClass::Rolling)
                     .then(|| {
                         catch_point_covariance(
                             &self.model,
-                            &BallState::launch(p0, v0),
-                            &p0_v0,
+                            &launch,
+                            &launch_covariance,
                             self.config.catch.catch_plane_x_m,
                             &self.config.catch,
                         )
@@ -565,6 +580,7 @@ impl PaperEstimator {
         Some(Estimate {
             p0_in_world: p0,
             v0_in_world: v0,
+            spin_in_world_rad_s: launch.spin_rad_s,
             solution,
             motion,
             catch,

@@ -9,11 +9,17 @@
 //! ([`BallisticModel::advance`]). The Jacobian is by forward differences of that same
 //! integration: the impact is located to round-off inside its step, so the predictions are smooth
 //! in `p₀`, `v₀` on either side of a bounce and the differences are accurate to about 10⁻⁷.
+//!
+//! Beyond the paper, [`RefineConfig::spin`] adds the ball's spin `ω` to the unknowns: the flight
+//! then bends under the spin lift of [`shared_types::flight`], which eq. 12 leaves out and a
+//! thrown ball with backspin feels (decimetres over a throw). The spin along the path lifts
+//! nothing and is not observable, so a weak prior residual `w·ω` keeps the solution (and its
+//! covariance) defined.
 
 use std::cell::RefCell;
 
 use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt, TerminationReason};
-use nalgebra::{DVector, Dyn, Matrix6, OMatrix, Owned, Point3, U6, Vector2, Vector3, Vector6};
+use nalgebra::{DMatrix, DVector, Dyn, Owned, Point3, SMatrix, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 use shared_types::flight::{AdvanceError, BallState, BallisticModel};
 
@@ -31,6 +37,50 @@ pub struct RefineConfig {
     pub jacobian_step: f64,
     /// Beyond the paper: the detected radius as a depth measurement in the cost.
     pub radius_depth: RadiusDepthConfig,
+    /// Beyond the paper: the spin as three more unknowns (module docs).
+    pub spin: SpinConfig,
+}
+
+impl RefineConfig {
+    /// The defaults with the paper's six unknowns: for the estimators whose own model has no
+    /// spin.
+    pub fn without_spin() -> Self {
+        Self {
+            spin: SpinConfig {
+                enabled: false,
+                ..SpinConfig::default()
+            },
+            ..Self::default()
+        }
+    }
+}
+
+/// The spin among the unknowns (module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SpinConfig {
+    /// Whether the spin is estimated; off, the paper's six unknowns. On by default: in the
+    /// simulated cell, whose balls leave the hand with 15 ± 10 rad/s of backspin, it takes the
+    /// flying throws' median final catch point error from 9.9 to 1.3 cm and their catches from
+    /// 2 to 9 of 16 (`monocatch eval --throws 16 --class flying`).
+    pub enabled: bool,
+    /// Weight `w` of the prior residual `w·ω` (normalised image units per rad/s): 10⁻⁵ makes a
+    /// spin of 30 rad/s cost as much as one measurement 0.5 px off, so what the measurements
+    /// show decides, and the unobservable part stays near zero.
+    pub prior_weight: f64,
+    /// Fastest plausible spin (rad/s): a solution spinning faster has fitted outliers, not lift,
+    /// and the six unknowns are solved instead.
+    pub max_rad_s: f64,
+}
+
+impl Default for SpinConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            prior_weight: 1e-5,
+            max_rad_s: 100.0,
+        }
+    }
 }
 
 impl Default for RefineConfig {
@@ -40,6 +90,7 @@ impl Default for RefineConfig {
             patience: 20,
             jacobian_step: 1e-7,
             radius_depth: RadiusDepthConfig::default(),
+            spin: SpinConfig::default(),
         }
     }
 }
@@ -126,6 +177,8 @@ pub struct Refined {
     pub p0_in_world: Point3<f64>,
     /// Ball velocity at `t₀`, world frame (m/s).
     pub v0_in_world: Vector3<f64>,
+    /// Spin, world frame (rad/s); zero unless estimated.
+    pub spin_in_world_rad_s: Vector3<f64>,
     /// Residual evaluations Levenberg–Marquardt made.
     pub evaluations: usize,
     /// Whether it met its tolerances (otherwise it ran out of patience, still improving).
@@ -164,18 +217,17 @@ pub struct Reliability {
     pub changed: bool,
 }
 
-/// The ball's predicted image coordinates for each measurement, in time order, from `p0`, `v0`
-/// at `t₀` (eq. 11 and 7), with the depth `z̃_k^c` (m) of each prediction; returns the ball's
+/// The ball's predicted image coordinates for each measurement, in time order, from the launch
+/// state at `t₀` (eq. 11 and 7), with the depth `z̃_k^c` (m) of each prediction; returns the ball's
 /// state at the last measurement. A prediction behind the camera is projected as if 1 cm in
 /// front, which keeps the cost finite and continuous while the solver moves it back into view.
 pub fn predict_image(
     model: &BallisticModel,
-    p0: &Point3<f64>,
-    v0: &Vector3<f64>,
+    launch: &BallState,
     measurements: &[Measurement],
     mut each: impl FnMut(usize, Vector2<f64>, f64),
 ) -> Result<BallState, AdvanceError> {
-    let mut state = BallState::launch(*p0, *v0);
+    let mut state = *launch;
     for (k, m) in measurements.iter().enumerate() {
         let until = m.time_secs.max(state.time_secs);
         model.advance(&mut state, until)?;
@@ -194,41 +246,30 @@ pub fn predict_image(
 /// the ball's state at the last measurement.
 pub fn residual_norms(
     model: &BallisticModel,
-    p0: &Point3<f64>,
-    v0: &Vector3<f64>,
+    launch: &BallState,
     measurements: &[Measurement],
     norms: &mut Vec<f64>,
 ) -> Result<BallState, AdvanceError> {
     norms.clear();
-    predict_image(model, p0, v0, measurements, |k, s, _| {
+    predict_image(model, launch, measurements, |k, s, _| {
         norms.push((s - measurements[k].image_xy).norm());
     })
 }
 
-/// Minimises eq. 10 over the `active` measurements (sorted by time), from `start`.
+/// Minimises eq. 10 over the `active` measurements (sorted by time), from the launch state
+/// `start` (its spin is the start of the spin's search when that is estimated, else ignored).
 pub fn refine(
     model: &BallisticModel,
     measurements: &[Measurement],
     active: &[bool],
-    start: (Point3<f64>, Vector3<f64>),
+    start: &BallState,
     config: &RefineConfig,
 ) -> Result<Refined, RefineError> {
     let used = active.iter().filter(|a| **a).count();
     if used < 3 {
         return Err(RefineError::TooFewMeasurements { have: used });
     }
-    let problem = FlightProblem {
-        model,
-        measurements,
-        active,
-        rows: 2 * used + config.radius_depth.rows(measurements, active),
-        params: Vector6::new(
-            start.0.x, start.0.y, start.0.z, start.1.x, start.1.y, start.1.z,
-        ),
-        jacobian_step: config.jacobian_step,
-        radius_depth: config.radius_depth,
-        last: RefCell::new(None),
-    };
+    let problem = FlightProblem::new(model, measurements, active, start, config);
     let solver = LevenbergMarquardt::new()
         .with_ftol(config.tolerance)
         .with_xtol(config.tolerance)
@@ -241,52 +282,61 @@ pub fn refine(
             reason: format!("{:?}", report.termination),
         });
     }
-    let x = problem.params;
+    let x = &problem.params;
     if !x.iter().all(|v| v.is_finite()) {
         return Err(RefineError::Failed {
             reason: "the solution is not finite".into(),
         });
     }
+    let launch = launch_of(x);
+    if launch.spin_rad_s.norm() > config.spin.max_rad_s {
+        return refine(
+            model,
+            measurements,
+            active,
+            start,
+            &RefineConfig::without_spin(),
+        );
+    }
     Ok(Refined {
-        p0_in_world: Point3::new(x[0], x[1], x[2]),
-        v0_in_world: Vector3::new(x[3], x[4], x[5]),
+        p0_in_world: launch.position,
+        v0_in_world: launch.velocity,
+        spin_in_world_rad_s: launch.spin_rad_s,
         evaluations: report.number_of_evaluations,
         converged,
     })
 }
 
-/// The covariance of `[p₀; v₀]` at a solution of eq. 10, `σ²·(JᵀJ)⁻¹`, from the same
-/// forward-difference Jacobian `J` Levenberg–Marquardt uses, with the noise variance estimated
-/// from the residual: `σ² = ‖r‖² / (m − 6)` over its `m` rows (two per active measurement, three
-/// with the radius in the cost). `None` when fewer
-/// than four measurements are active or `JᵀJ` is singular.
+/// The covariance of the unknowns `[p₀; v₀; ω]` at a solution of eq. 10, `σ²·(JᵀJ)⁻¹`, from the
+/// same forward-difference Jacobian `J` Levenberg–Marquardt uses, with the noise variance
+/// estimated from the residual: `σ² = ‖r‖² / (m − n)` over its `m` measurement rows (two per
+/// active measurement, three with the radius in the cost) and `n` unknowns. Without the spin
+/// among them, its rows and columns are zero. `None` when fewer than four measurements are
+/// active or `JᵀJ` is singular.
 pub fn solution_covariance(
     model: &BallisticModel,
     measurements: &[Measurement],
     active: &[bool],
-    p0: &Point3<f64>,
-    v0: &Vector3<f64>,
+    launch: &BallState,
     config: &RefineConfig,
-) -> Option<Matrix6<f64>> {
+) -> Option<SMatrix<f64, 9, 9>> {
     let used = active.iter().filter(|a| **a).count();
     if used < 4 {
         return None;
     }
-    let problem = FlightProblem {
-        model,
-        measurements,
-        active,
-        rows: 2 * used + config.radius_depth.rows(measurements, active),
-        params: Vector6::new(p0.x, p0.y, p0.z, v0.x, v0.y, v0.z),
-        jacobian_step: config.jacobian_step,
-        radius_depth: config.radius_depth,
-        last: RefCell::new(None),
-    };
+    let problem = FlightProblem::new(model, measurements, active, launch, config);
     let residuals = problem.residuals()?;
     let jacobian = problem.jacobian()?;
-    let sigma2 = residuals.norm_squared() / (problem.rows - 6) as f64;
+    let unknowns = problem.params.len();
+    let measured_rows = problem.rows - problem.prior_rows();
+    let fit: f64 = residuals.rows(0, measured_rows).norm_squared();
+    let sigma2 = fit / (measured_rows.saturating_sub(unknowns).max(1)) as f64;
     let information = jacobian.transpose() * &jacobian;
-    let covariance = information.try_inverse()? * sigma2;
+    let inverse = information.try_inverse()? * sigma2;
+    let mut covariance = SMatrix::<f64, 9, 9>::zeros();
+    covariance
+        .view_mut((0, 0), (unknowns, unknowns))
+        .copy_from(&inverse);
     covariance
         .iter()
         .all(|v| v.is_finite())
@@ -341,30 +391,78 @@ pub fn reliability_test(
     }
 }
 
-/// Eq. 10 as a least-squares problem over `[p₀; v₀]`.
+/// The launch state of the unknowns `[p₀; v₀]` or `[p₀; v₀; ω]`.
+fn launch_of(x: &DVector<f64>) -> BallState {
+    let spin = if x.len() == 9 {
+        Vector3::new(x[6], x[7], x[8])
+    } else {
+        Vector3::zeros()
+    };
+    BallState::launch_spinning(
+        Point3::new(x[0], x[1], x[2]),
+        Vector3::new(x[3], x[4], x[5]),
+        spin,
+    )
+}
+
+/// Eq. 10 as a least-squares problem over `[p₀; v₀]`, or `[p₀; v₀; ω]` with the spin prior's
+/// three rows last.
 struct FlightProblem<'a> {
     model: &'a BallisticModel,
     measurements: &'a [Measurement],
     active: &'a [bool],
     rows: usize,
-    params: Vector6<f64>,
+    params: DVector<f64>,
     jacobian_step: f64,
     radius_depth: RadiusDepthConfig,
+    spin_prior_weight: f64,
     /// The residuals last computed and where: the solver asks for the Jacobian at the point
     /// whose residuals it has just evaluated, and the forward differences reuse them.
-    last: RefCell<Option<(Vector6<f64>, DVector<f64>)>>,
+    last: RefCell<Option<(DVector<f64>, DVector<f64>)>>,
 }
 
-impl FlightProblem<'_> {
+impl<'a> FlightProblem<'a> {
+    fn new(
+        model: &'a BallisticModel,
+        measurements: &'a [Measurement],
+        active: &'a [bool],
+        start: &BallState,
+        config: &RefineConfig,
+    ) -> Self {
+        let used = active.iter().filter(|a| **a).count();
+        let (p, v, w) = (start.position, start.velocity, start.spin_rad_s);
+        let params = if config.spin.enabled {
+            DVector::from_column_slice(&[p.x, p.y, p.z, v.x, v.y, v.z, w.x, w.y, w.z])
+        } else {
+            DVector::from_column_slice(&[p.x, p.y, p.z, v.x, v.y, v.z])
+        };
+        let prior_rows = if config.spin.enabled { 3 } else { 0 };
+        Self {
+            model,
+            measurements,
+            active,
+            rows: 2 * used + config.radius_depth.rows(measurements, active) + prior_rows,
+            params,
+            jacobian_step: config.jacobian_step,
+            radius_depth: config.radius_depth,
+            spin_prior_weight: config.spin.prior_weight,
+            last: RefCell::new(None),
+        }
+    }
+
+    /// Rows of the spin prior, at the end.
+    fn prior_rows(&self) -> usize {
+        if self.params.len() == 9 { 3 } else { 0 }
+    }
+
     /// Residuals `ŝ_k − s_k` of the active measurements at `x`, into `out` (2 rows each, and a
-    /// third for the radius when it is in the cost).
-    fn residuals_into(&self, x: &Vector6<f64>, out: &mut [f64]) -> Option<()> {
-        let p0 = Point3::new(x[0], x[1], x[2]);
-        let v0 = Vector3::new(x[3], x[4], x[5]);
+    /// third for the radius when it is in the cost), then the spin prior's.
+    fn residuals_into(&self, x: &DVector<f64>, out: &mut [f64]) -> Option<()> {
+        let launch = launch_of(x);
         let radius = self.radius_depth;
         let with_radius = radius.enabled();
         let mut row = 0;
-        predict_image(self.model, &p0, &v0, self.measurements, |k, s, depth| {
+        predict_image(self.model, &launch, self.measurements, |k, s, depth| {
             let m = &self.measurements[k];
             if self.active[k] {
                 let r = s - m.image_xy;
@@ -379,31 +477,36 @@ impl FlightProblem<'_> {
             }
         })
         .ok()?;
+        if self.prior_rows() == 3 {
+            for i in 0..3 {
+                out[row + i] = self.spin_prior_weight * launch.spin_rad_s[i];
+            }
+        }
         out.iter().all(|v| v.is_finite()).then_some(())
     }
 }
 
-impl LeastSquaresProblem<f64, Dyn, U6> for FlightProblem<'_> {
+impl LeastSquaresProblem<f64, Dyn, Dyn> for FlightProblem<'_> {
     type ResidualStorage = Owned<f64, Dyn>;
-    type JacobianStorage = Owned<f64, Dyn, U6>;
-    type ParameterStorage = Owned<f64, U6>;
+    type JacobianStorage = Owned<f64, Dyn, Dyn>;
+    type ParameterStorage = Owned<f64, Dyn>;
 
-    fn set_params(&mut self, x: &Vector6<f64>) {
-        self.params = *x;
+    fn set_params(&mut self, x: &DVector<f64>) {
+        self.params.copy_from(x);
     }
 
-    fn params(&self) -> Vector6<f64> {
-        self.params
+    fn params(&self) -> DVector<f64> {
+        self.params.clone()
     }
 
     fn residuals(&self) -> Option<DVector<f64>> {
         let mut r = DVector::zeros(self.rows);
         self.residuals_into(&self.params, r.as_mut_slice())?;
-        *self.last.borrow_mut() = Some((self.params, r.clone()));
+        *self.last.borrow_mut() = Some((self.params.clone(), r.clone()));
         Some(r)
     }
 
-    fn jacobian(&self) -> Option<OMatrix<f64, Dyn, U6>> {
+    fn jacobian(&self) -> Option<DMatrix<f64>> {
         let cached = self
             .last
             .borrow_mut()
@@ -417,15 +520,17 @@ impl LeastSquaresProblem<f64, Dyn, U6> for FlightProblem<'_> {
                 base
             }
         };
-        let mut jacobian = OMatrix::<f64, Dyn, U6>::zeros(self.rows);
+        let n = self.params.len();
+        let mut jacobian = DMatrix::zeros(self.rows, n);
         let mut shifted = DVector::zeros(self.rows);
-        for j in 0..6 {
+        let mut x = self.params.clone();
+        for j in 0..n {
             let h = self.jacobian_step * self.params[j].abs().max(1.0);
-            let mut x = self.params;
-            x[j] += h;
+            x[j] = self.params[j] + h;
             // The step actually taken, after rounding.
             let h = x[j] - self.params[j];
             self.residuals_into(&x, shifted.as_mut_slice())?;
+            x[j] = self.params[j];
             let mut column = jacobian.column_mut(j);
             column.copy_from(&((&shifted - &base) / h));
         }

@@ -176,7 +176,7 @@ impl CatchSelector {
         &self.robot
     }
 
-    /// Picks the catch point on the flight from `p0`, `v0` (V-E), searching from `now_secs +
+    /// Picks the catch point on the flight from its launch state `launch` (V-E), searching from `now_secs +
     /// min_lead_secs` to `horizon_secs`, CLIK warm-started from `q_now`.
     ///
     /// The quality `Q` decides among the candidates the camera reaches in time from its state
@@ -186,8 +186,7 @@ impl CatchSelector {
     pub fn select(
         &mut self,
         model: &BallisticModel,
-        p0: &Point3<f64>,
-        v0: &Vector3<f64>,
+        launch: &BallState,
         now_secs: f64,
         horizon_secs: f64,
         q_now: &JointVector,
@@ -204,7 +203,7 @@ impl CatchSelector {
         };
         let warm_options = ClikOptions::default();
         let mut entered = false;
-        let mut state = BallState::launch(*p0, *v0);
+        let mut state = *launch;
         let mut t = (now_secs + config.min_lead_secs).max(0.0);
         let mut q_warm = *q_now;
         let mut tried = 0;

@@ -274,9 +274,10 @@ pub fn estimate_message(
         let catch_covariance = covariance.catch_point_m2;
         if estimate.catch.is_none() || catch_covariance.is_some() {
             message.flags |= ESTIMATE_HAS_COVARIANCE;
+            let p0_v0 = covariance.p0_v0();
             for i in 0..6 {
                 for j in 0..6 {
-                    message.p0_v0_covariance[i][j] = covariance.p0_v0[(i, j)];
+                    message.p0_v0_covariance[i][j] = p0_v0[(i, j)];
                 }
             }
             if let Some(c) = catch_covariance {
@@ -377,8 +378,7 @@ impl Tracker {
                 };
                 match self.selector.select(
                     self.estimator.model(),
-                    &estimate.p0_in_world,
-                    &estimate.v0_in_world,
+                    &estimate.launch(),
                     now_secs,
                     config.horizon_secs,
                     &q,
@@ -405,7 +405,7 @@ impl Tracker {
             covariance.catch_point_m2 = position_covariance_at(
                 self.estimator.model(),
                 &launch,
-                &covariance.p0_v0,
+                &covariance.launch,
                 time_secs,
             );
         }

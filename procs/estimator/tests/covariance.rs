@@ -41,7 +41,7 @@ fn trace_ratios(implementation: Implementation, config: &EstimatorsConfig) -> (f
         let covariance = estimate.covariance.expect("a covariance");
         p0s.push(estimate.p0_in_world.coords);
         catches.push(estimate.catch.expect("a catch").point_in_world.coords);
-        reported_p0 += covariance.p0_v0.fixed_view::<3, 3>(0, 0).trace() / DRAWS as f64;
+        reported_p0 += covariance.p0_v0().fixed_view::<3, 3>(0, 0).trace() / DRAWS as f64;
         reported_catch += covariance
             .catch_point_m2
             .expect("a catch covariance")

@@ -9,6 +9,7 @@ use estimator::paper::{Pending, Solution, UpdateError};
 use estimator::refine::{RefineConfig, ReliabilityConfig, refine, reliability_test};
 use estimator::{PaperConfig, PaperEstimator};
 use nalgebra::Vector2;
+use shared_types::flight::BallState;
 
 const NOISE_FREE: Noise = Noise {
     sigma_px: 0.0,
@@ -19,7 +20,7 @@ const NOISE_FREE: Noise = Noise {
 fn refinement_from_the_linear_start_converges_to_the_true_throw_with_drag_and_bounce() {
     for (kind, seed) in [(Kind::Flying, 1), (Kind::Flying, 2), (Kind::Bouncing, 3)] {
         let throw = throw(kind, seed);
-        let common::Truth::Flight { p0, v0 } = throw.truth else {
+        let common::Truth::Flight { p0, v0, .. } = throw.truth else {
             unreachable!("flying and bouncing throws have a flight truth")
         };
         let (ms, _) = measurements(&throw, throw.catch_secs - 0.15, NOISE_FREE, seed);
@@ -32,7 +33,7 @@ fn refinement_from_the_linear_start_converges_to_the_true_throw_with_drag_and_bo
             &throw.model,
             &ms,
             &active,
-            (linear.p0_in_world, linear.v0_in_world),
+            &BallState::launch(linear.p0_in_world, linear.v0_in_world),
             &RefineConfig::default(),
         )
         .unwrap();
@@ -41,6 +42,43 @@ fn refinement_from_the_linear_start_converges_to_the_true_throw_with_drag_and_bo
         assert!(refined.converged);
         assert!(error < 1e-5, "{kind:?}: refined error {error}");
         assert!(linear_error > 100.0 * error);
+    }
+}
+
+#[test]
+fn with_the_spin_among_the_unknowns_a_lifted_throw_is_recovered_and_without_it_is_not() {
+    for seed in [1, 2, 3] {
+        let throw = common::spinning(seed, 20.0);
+        let common::Truth::Flight { spin, .. } = throw.truth else {
+            unreachable!("a spinning throw has a flight truth")
+        };
+        let (ms, _) = measurements(&throw, throw.catch_secs - 0.15, NOISE_FREE, seed);
+        let linear =
+            fit_drag_free(&ms[..45], &throw.model.gravity(), &LinearConfig::default()).unwrap();
+        let start = BallState::launch(linear.p0_in_world, linear.v0_in_world);
+        let active = vec![true; ms.len()];
+        let miss_at_catch = |config: &RefineConfig| {
+            let refined = refine(&throw.model, &ms, &active, &start, config).unwrap();
+            let launch = BallState::launch_spinning(
+                refined.p0_in_world,
+                refined.v0_in_world,
+                refined.spin_in_world_rad_s,
+            );
+            let predicted = throw.model.state_at(&launch, throw.catch_secs).unwrap();
+            (
+                (predicted.position - throw.position(throw.catch_secs)).norm(),
+                refined,
+            )
+        };
+        let (miss, refined) = miss_at_catch(&RefineConfig::default());
+        let (paper_miss, _) = miss_at_catch(&RefineConfig::without_spin());
+        eprintln!("seed {seed}: catch point {miss:.2e} m with spin, {paper_miss:.2e} m without");
+        assert!(miss < 1e-3, "seed {seed}: {miss} m");
+        assert!(paper_miss > 10.0 * miss, "seed {seed}: {paper_miss} m");
+        // The spin across the path is what lifts, and it is what comes out.
+        let v = refined.v0_in_world.normalize();
+        let across = |w: nalgebra::Vector3<f64>| w - v * w.dot(&v);
+        assert!((across(refined.spin_in_world_rad_s) - across(spin)).norm() < 2.0);
     }
 }
 

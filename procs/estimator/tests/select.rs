@@ -31,7 +31,14 @@ fn selected_catch_points_are_reachable_within_joint_limits_and_on_the_path() {
         let config = SelectionConfig::default();
         let now = 0.4;
         let mut sut = CatchSelector::new(robot.clone(), config);
-        let Ok(chosen) = sut.select(&model, &p0, &v0, now, 2.0, &q_start, &camera) else {
+        let Ok(chosen) = sut.select(
+            &model,
+            &BallState::launch(p0, v0),
+            now,
+            2.0,
+            &q_start,
+            &camera,
+        ) else {
             continue;
         };
         selected += 1;

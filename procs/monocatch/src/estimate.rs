@@ -175,7 +175,7 @@ fn to_json(implementation: Implementation, estimate: &Estimate, solve_secs: f64)
         measurements_rejected: estimate.measurements_rejected,
         is_final: estimate.is_final,
         covariance: estimate.covariance.map(|c| CovarianceJson {
-            p0_v0: std::array::from_fn(|i| std::array::from_fn(|j| c.p0_v0[(i, j)])),
+            p0_v0: std::array::from_fn(|i| std::array::from_fn(|j| c.p0_v0()[(i, j)])),
             catch_point_m2: c
                 .catch_point_m2
                 .map(|m| std::array::from_fn(|i| std::array::from_fn(|j| m[(i, j)]))),

@@ -49,7 +49,11 @@ impl RollingTruth {
 /// A throw's ground truth.
 #[derive(Debug, Clone, Copy)]
 pub enum Truth {
-    Flight { p0: Point3<f64>, v0: Vector3<f64> },
+    Flight {
+        p0: Point3<f64>,
+        v0: Vector3<f64>,
+        spin: Vector3<f64>,
+    },
     Rolling(RollingTruth),
 }
 
@@ -65,9 +69,9 @@ pub struct Throw {
 impl Throw {
     pub fn position(&self, t: f64) -> Point3<f64> {
         match self.truth {
-            Truth::Flight { p0, v0 } => {
+            Truth::Flight { p0, v0, spin } => {
                 self.model
-                    .state_at(&BallState::launch(p0, v0), t)
+                    .state_at(&BallState::launch_spinning(p0, v0, spin), t)
                     .unwrap()
                     .position
             }
@@ -77,9 +81,9 @@ impl Throw {
 
     pub fn bounces_before_catch(&self) -> u32 {
         match self.truth {
-            Truth::Flight { p0, v0 } => {
+            Truth::Flight { p0, v0, spin } => {
                 self.model
-                    .state_at(&BallState::launch(p0, v0), self.catch_secs)
+                    .state_at(&BallState::launch_spinning(p0, v0, spin), self.catch_secs)
                     .unwrap()
                     .bounces
             }
@@ -117,14 +121,8 @@ pub fn aim(
 }
 
 /// The first time the flight crosses `x = GOAL_X_M`, bisected on the truth.
-fn flight_catch(model: &BallisticModel, p0: Point3<f64>, v0: Vector3<f64>) -> f64 {
-    let at = |t: f64| {
-        model
-            .state_at(&BallState::launch(p0, v0), t)
-            .unwrap()
-            .position
-            .x
-    };
+fn flight_catch(model: &BallisticModel, launch: &BallState) -> f64 {
+    let at = |t: f64| model.state_at(launch, t).unwrap().position.x;
     let mut high = 0.0;
     while at(high) > GOAL_X_M {
         high += 0.01;
@@ -139,6 +137,20 @@ fn flight_catch(model: &BallisticModel, p0: Point3<f64>, v0: Vector3<f64>) -> f6
         }
     }
     high
+}
+
+/// A flying throw of `seed` with the backspin `backspin_rad_s` about the horizontal axis across
+/// it, which lifts it (the spin lift of the estimator's model).
+pub fn spinning(seed: u64, backspin_rad_s: f64) -> Throw {
+    let mut throw = throw(Kind::Flying, seed);
+    let Truth::Flight { p0, v0, .. } = throw.truth else {
+        unreachable!("a flying throw has a flight truth")
+    };
+    let across = v0.cross(&Vector3::z()).normalize();
+    let spin = across * backspin_rad_s;
+    throw.truth = Truth::Flight { p0, v0, spin };
+    throw.catch_secs = flight_catch(&throw.model, &BallState::launch_spinning(p0, v0, spin));
+    throw
 }
 
 /// A seeded throw of `kind`, in the ranges of the simulated cell's default scenario.
@@ -156,10 +168,14 @@ pub fn throw(kind: Kind, seed: u64) -> Throw {
                 rng.random_range(0.7..1.3),
             );
             let v0 = aim(&model, p0, target, rng.random_range(0.9..1.1));
-            let catch_secs = flight_catch(&model, p0, v0);
+            let catch_secs = flight_catch(&model, &BallState::launch(p0, v0));
             Throw {
                 kind,
-                truth: Truth::Flight { p0, v0 },
+                truth: Truth::Flight {
+                    p0,
+                    v0,
+                    spin: Vector3::zeros(),
+                },
                 catch_secs,
                 model,
             }
@@ -175,10 +191,14 @@ pub fn throw(kind: Kind, seed: u64) -> Throw {
                 model.contact_height_m() + 1e-3,
             );
             let v0 = aim(&model, p0, bounce, rng.random_range(0.6..0.75));
-            let catch_secs = flight_catch(&model, p0, v0);
+            let catch_secs = flight_catch(&model, &BallState::launch(p0, v0));
             Throw {
                 kind,
-                truth: Truth::Flight { p0, v0 },
+                truth: Truth::Flight {
+                    p0,
+                    v0,
+                    spin: Vector3::zeros(),
+                },
                 catch_secs,
                 model,
             }
