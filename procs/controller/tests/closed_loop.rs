@@ -22,6 +22,13 @@ const FRAME_NANOS: u64 = 7_142_857;
 const START_NANOS: u64 = 1_000_000_000_000;
 /// Distance from the camera to the grasp centre along the optical axis, as configured (m).
 const GRASP_OFFSET_M: f64 = 0.12;
+/// The cell's default gripper, from the camera along the optical axis: the palm and the
+/// fingertips (m); its open gap (m) and closing time (s); and the ball's diameter (m).
+const PALM_FROM_CAMERA_M: f64 = 0.0675;
+const FINGERTIPS_FROM_CAMERA_M: f64 = 0.1825;
+const FINGER_GAP_OPEN_M: f64 = 0.14;
+const FINGERS_CLOSING_SECS: f64 = 0.05;
+const BALL_DIAMETER_M: f64 = 0.085;
 /// Estimates start this long after the throw (s), once the baseline has given a data set.
 const FIRST_ESTIMATE_SECS: f64 = 0.32;
 
@@ -201,8 +208,9 @@ struct CatchOutcome {
     /// Camera height (m) and the vertical component of its optical axis.
     camera_height_m: f64,
     optical_axis_z: f64,
-    /// When the close was commanded, before the catch (s).
-    close_lead_secs: Option<f64>,
+    /// How far in front of the camera the ball was when the closing fingers' gap narrowed to
+    /// its diameter (m).
+    ball_depth_at_narrowing_m: Option<f64>,
     frames_out_of_view: usize,
     frames_checked: usize,
 }
@@ -268,6 +276,7 @@ fn run(throws: &[Throw], servo: Servo, start: JointVector, end_nanos: u64) -> Ru
     let mut catches: Vec<Option<CatchOutcome>> = vec![None; throws.len()];
     let mut out_of_view = vec![(0usize, 0usize); throws.len()];
     let mut closed_at: Vec<Option<u64>> = vec![None; throws.len()];
+    let mut depth_at_narrowing: Vec<Option<f64>> = vec![None; throws.len()];
     let mut worst_limit_violation = None;
     let mut idle_distance_from_ready = 0.0_f64;
     let mut phases_seen = Vec::new();
@@ -372,7 +381,17 @@ fn run(throws: &[Throw], servo: Servo, start: JointVector, end_nanos: u64) -> Ru
         if let Some(index) = current
             && command.gripper == GripperAction::Close
         {
-            closed_at[index].get_or_insert(now);
+            let since_close = (now - *closed_at[index].get_or_insert(now)) as f64 * 1e-9;
+            let gap = FINGER_GAP_OPEN_M * (1.0 - since_close / FINGERS_CLOSING_SECS).max(0.0);
+            if gap < BALL_DIAMETER_M && depth_at_narrowing[index].is_none() {
+                let throw = &throws[index];
+                let since = (now - throw.start_nanos) as f64 * 1e-9;
+                let ball = model.state_at(&throw.launch, since).unwrap().position;
+                let in_camera = robot
+                    .world_from_camera(&axes.actual)
+                    .inverse_transform_point(&ball);
+                depth_at_narrowing[index] = Some(in_camera.z);
+            }
         }
         now += CYCLE_NANOS;
         for (index, throw) in throws.iter().enumerate() {
@@ -392,8 +411,8 @@ fn run(throws: &[Throw], servo: Servo, start: JointVector, end_nanos: u64) -> Ru
                     horizontal_miss_m: miss.xy().norm(),
                     camera_height_m: pose.translation.vector.z,
                     optical_axis_z: axis.z,
-                    close_lead_secs: closed_at[index]
-                        .map(|t| (throw.catch_nanos() as f64 - t as f64) * 1e-9),
+                    // Filled in at the end: the gap narrows about when the catch is judged.
+                    ball_depth_at_narrowing_m: None,
                     frames_out_of_view: out_of_view[index].0,
                     frames_checked: out_of_view[index].1,
                 });
@@ -403,7 +422,11 @@ fn run(throws: &[Throw], servo: Servo, start: JointVector, end_nanos: u64) -> Ru
     Run {
         catches: catches
             .into_iter()
-            .map(|c| c.expect("catch time reached"))
+            .zip(depth_at_narrowing)
+            .map(|(c, depth)| CatchOutcome {
+                ball_depth_at_narrowing_m: depth,
+                ..c.expect("catch time reached")
+            })
             .collect(),
         worst_limit_violation,
         final_phase: sut.phase(),
@@ -425,17 +448,16 @@ fn single(throw: Throw, servo: Servo, start: JointVector) -> (CatchOutcome, Run)
     (run.catches[0], run)
 }
 
-/// The close goes out so that the closing fingers' gap, shrinking linearly from the opening,
-/// is the ball's diameter at the catch time, within a cycle: the ball between the fingers then.
+/// The closing fingers' gap, shrinking linearly from the opening, narrows to the ball's
+/// diameter while the ball is between the fingers, past the fingertips and short of the palm:
+/// closed earlier, the fingers would meet the ball with their tips.
 fn assert_closed_in_time(outcome: &CatchOutcome) {
-    let config = ControllerConfig::default();
-    let lead = outcome.close_lead_secs.expect("the gripper closes");
-    let narrowed_at = -lead
-        + config.gripper_closing_secs
-            * (1.0 - config.flight.ball_diameter_m / config.gripper_opening_m);
+    let depth = outcome
+        .ball_depth_at_narrowing_m
+        .expect("the fingers narrow to the ball's diameter");
     assert!(
-        narrowed_at.abs() <= 1.5 * CYCLE_NANOS as f64 * 1e-9,
-        "the gap is the ball's diameter {narrowed_at} s after the catch time"
+        (PALM_FROM_CAMERA_M..=FINGERTIPS_FROM_CAMERA_M).contains(&depth),
+        "the gap narrowed to the ball's diameter with the ball {depth} m in front of the camera"
     );
 }
 
