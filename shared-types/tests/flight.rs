@@ -1,5 +1,5 @@
 //! The flight model against closed forms: the drag-free parabola (eq. 9), one-dimensional
-//! quadratic drag, the drag-free bounce, and RK4's order of convergence.
+//! quadratic drag, the drag-free bounce, the spin lift's circle, and RK4's order of convergence.
 
 use approx::assert_relative_eq;
 use nalgebra::{Point3, Vector3};
@@ -24,6 +24,52 @@ fn default_drag_factor_is_the_papers_ball_cross_section() {
     assert_relative_eq!(model.drag_per_m(), expected, max_relative = 1e-12);
     assert!((0.05..0.053).contains(&model.drag_per_m()));
     assert_relative_eq!(model.contact_height_m(), 0.0425);
+}
+
+#[test]
+fn lift_factor_is_the_low_spin_magnus_force_of_the_papers_ball() {
+    // ½·ρ·A·C_L·v² with C_L = c_L·r·ω/v and A = π·r²: ½·ρ·π·r³·c_L·ω·v = (ρ·π·d³/16)·c_L·ω·v.
+    let config = FlightConfig::default();
+    let model = BallisticModel::new(&config).unwrap();
+    let r = 0.5 * config.ball_diameter_m;
+    let force_per_spin_and_speed =
+        0.5 * config.air_density_kg_m3 * std::f64::consts::PI * r * r * r * config.lift_slope;
+    assert_relative_eq!(
+        model.lift_per_rad(),
+        force_per_spin_and_speed / config.ball_mass_kg,
+        max_relative = 1e-12
+    );
+}
+
+#[test]
+fn a_spin_about_the_vertical_turns_a_drag_free_throw_on_a_circle_and_leaves_its_fall() {
+    // With ω = ω_z·ẑ the lift m·(ω × v) is horizontal and square to the horizontal velocity:
+    // that velocity turns at Ω = m·ω_z, x = (v/Ω)·sin Ωt, y = (v/Ω)·(1 − cos Ωt), while the
+    // fall z = z₀ − ½·g·t² is untouched.
+    let model = BallisticModel::new(&drag_free_config()).unwrap();
+    let (speed, spin_z, z0) = (7.0, 60.0, 50.0);
+    let omega = model.lift_per_rad() * spin_z;
+    let mut state = BallState::launch_spinning(
+        Point3::new(0.0, 0.0, z0),
+        Vector3::new(speed, 0.0, 0.0),
+        Vector3::new(0.0, 0.0, spin_z),
+    );
+    let g = -model.gravity().z;
+    for k in 1..=100 {
+        let t = k as f64 * 0.01;
+        model.advance(&mut state, t).unwrap();
+        let expected = Point3::new(
+            speed / omega * (omega * t).sin(),
+            speed / omega * (1.0 - (omega * t).cos()),
+            z0 - 0.5 * g * t * t,
+        );
+        assert_relative_eq!(state.position, expected, epsilon = 1e-9);
+    }
+    assert!(
+        state.position.y > 0.1,
+        "the lift turned the ball by {} m",
+        state.position.y
+    );
 }
 
 #[test]
