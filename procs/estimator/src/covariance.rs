@@ -3,9 +3,10 @@
 //!
 //! The estimators give the covariance `Σ` of a ball state `[p; v; ω]`, spin included (the launch
 //! state for the least-squares estimators, `σ²·(JᵀJ)⁻¹` of their last solve; the current state
-//! for the Kalman filter; the spin's rows are zero where it is not estimated). The catch point `p×(x)` is where the path from that state crosses the catch
-//! plane, so to first order its covariance is `J×·Σ·J×ᵀ`, `J× = ∂p×/∂x` by central differences
-//! of the same crossing search the catch comes from.
+//! for the Kalman filter; the spin's rows are zero where it is not estimated). The catch point
+//! `p×(x)` is where the path from that state crosses the catch plane, so to first order its
+//! covariance is `J×·Σ·J×ᵀ`, `J× = ∂p×/∂x` by central differences of the same crossing search
+//! the catch comes from.
 
 use nalgebra::{Matrix3, Matrix6, SMatrix, SVector};
 use shared_types::flight::{BallState, BallisticModel};

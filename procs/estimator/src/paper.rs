@@ -494,11 +494,7 @@ impl PaperEstimator {
                 Ok(Some(refined)) => {
                     self.last_refine_error = None;
                     solution = Solution::Refined;
-                    launch = BallState::launch_spinning(
-                        refined.p0_in_world,
-                        refined.v0_in_world,
-                        refined.spin_in_world_rad_s,
-                    );
+                    launch = refined.launch();
                 }
                 Err(error) => self.last_refine_error = Some(error),
             }

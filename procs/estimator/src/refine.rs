@@ -185,6 +185,13 @@ pub struct Refined {
     pub converged: bool,
 }
 
+impl Refined {
+    /// The ball's launch state at `t₀`, spin included.
+    pub fn launch(&self) -> BallState {
+        BallState::launch_spinning(self.p0_in_world, self.v0_in_world, self.spin_in_world_rad_s)
+    }
+}
+
 /// Why a refinement produced no result.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum RefineError {

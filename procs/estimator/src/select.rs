@@ -114,10 +114,6 @@ pub enum SelectionError {
         /// Candidates inside the workspace that were tried.
         candidates: usize,
     },
-    /// There is no flight estimate to select on (none yet, or the ball rolls: a rolling ball is
-    /// caught on the goal line, paper V-D).
-    #[error("no flight estimate to select a catch point on")]
-    NoFlightEstimate,
     /// The flight could not be integrated.
     #[error(transparent)]
     Flight(#[from] AdvanceError),
@@ -176,8 +172,8 @@ impl CatchSelector {
         &self.robot
     }
 
-    /// Picks the catch point on the flight from its launch state `launch` (V-E), searching from `now_secs +
-    /// min_lead_secs` to `horizon_secs`, CLIK warm-started from `q_now`.
+    /// Picks the catch point on the flight from its launch state `launch` (V-E), searching from
+    /// `now_secs + min_lead_secs` to `horizon_secs`, CLIK warm-started from `q_now`.
     ///
     /// The quality `Q` decides among the candidates the camera reaches in time from its state
     /// `camera` (module docs): a better-conditioned point the arm reaches late is a miss. When

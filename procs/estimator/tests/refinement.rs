@@ -59,12 +59,10 @@ fn with_the_spin_among_the_unknowns_a_lifted_throw_is_recovered_and_without_it_i
         let active = vec![true; ms.len()];
         let miss_at_catch = |config: &RefineConfig| {
             let refined = refine(&throw.model, &ms, &active, &start, config).unwrap();
-            let launch = BallState::launch_spinning(
-                refined.p0_in_world,
-                refined.v0_in_world,
-                refined.spin_in_world_rad_s,
-            );
-            let predicted = throw.model.state_at(&launch, throw.catch_secs).unwrap();
+            let predicted = throw
+                .model
+                .state_at(&refined.launch(), throw.catch_secs)
+                .unwrap();
             (
                 (predicted.position - throw.position(throw.catch_secs)).norm(),
                 refined,
