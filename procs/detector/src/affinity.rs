@@ -1,11 +1,11 @@
-//! Evaluation of the affinity A_r along a row of centres (eq. 5–6), portable and AVX2.
+//! Evaluation of the circular response along a row of centres (eq. 5–6), portable and AVX2.
 
 use serde::Deserialize;
 use thiserror::Error;
 
 /// How the inner sums of eq. 5 are evaluated. [`Evaluation::Portable`] and
 /// [`Evaluation::Avx2`] perform the same `f32` multiplications and additions in the same
-/// order for each centre, so they give bit-identical affinities; [`Evaluation::Avx2Fma`]
+/// order for each centre, so they give bit-identical responses; [`Evaluation::Avx2Fma`]
 /// fuses them, which rounds less often and so can differ in the last bits.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -15,8 +15,8 @@ pub enum Evaluation {
     /// Explicit 256-bit AVX2 intrinsics, 32 centres per pass over the kernel, without fused
     /// multiply–add: bit-identical to the portable path.
     Avx2,
-    /// As `Avx2` with fused multiply–add (q = u_y·w_y + u_x·w_x and A += q² each in one
-    /// rounding): the fastest path, equal to the others to within float rounding.
+    /// As `Avx2` with fused multiply–add (u·w = u_y·w_y + u_x·w_x in one rounding): the
+    /// fastest path, equal to the others to within float rounding.
     Avx2Fma,
 }
 
@@ -63,8 +63,8 @@ impl Evaluation {
     }
 }
 
-/// A kernel K_r laid out for one channel buffer: the linear offsets of its points for the
-/// buffer's row pitch, with their radial unit vectors.
+/// A kernel laid out for one pair of channel buffers: the linear offsets of its points for
+/// the buffers' row pitch, with the weight vector of each point.
 pub(crate) struct PlacedKernel<'a> {
     pub offsets: &'a [isize],
     pub wx: &'a [f32],
@@ -73,17 +73,20 @@ pub(crate) struct PlacedKernel<'a> {
     pub max_offset: isize,
 }
 
-/// Writes into `out[i]` the affinity (eq. 5)
+/// Writes into `out[i]` the mean over the kernel's points
 ///
-/// A_r = 1/(4p) · Σₖ (u_kx·w_kx + u_ky·w_ky)²
+/// R = 1/(4p) · Σₖ (u_kx·w_kx + u_ky·w_ky)
 ///
-/// of the centre at linear index `base + i` of the channel buffers `cx`, `cy` (C_X, C_Y),
-/// where u_k is C at that centre plus the k-th offset of `kernel` and w_k its unit vector.
+/// of the centre at linear index `base + i` of the channel buffers `ux`, `uy`, where u_k is
+/// the field at that centre plus the k-th offset of `kernel` and w_k its weight vector. This
+/// is eq. 5–6's row-parallel sum over the 4p kernel points with the square moved into the
+/// channels: fed the double-angle field of C and the double-angle radial directions, R is
+/// the radial-minus-tangential response S_r = 2·A_r − M_r (see `search`).
 /// `evaluation` must be available (see [`Evaluation::checked`]).
-pub(crate) fn affinity_row(
+pub(crate) fn response_row(
     evaluation: Evaluation,
-    cx: &[f32],
-    cy: &[f32],
+    ux: &[f32],
+    uy: &[f32],
     base: usize,
     kernel: &PlacedKernel<'_>,
     out: &mut [f32],
@@ -93,22 +96,22 @@ pub(crate) fn affinity_row(
     // Every load below stays inside both buffers; the AVX2 paths rely on this check.
     let lo = base as isize + kernel.min_offset;
     let hi = base as isize + kernel.max_offset + out.len() as isize;
-    assert!(lo >= 0 && hi as usize <= cx.len() && hi as usize <= cy.len());
+    assert!(lo >= 0 && hi as usize <= ux.len() && hi as usize <= uy.len());
     assert!(evaluation.is_available());
     match evaluation {
-        Evaluation::Portable => row_portable(cx, cy, base, kernel, out),
+        Evaluation::Portable => row_portable(ux, uy, base, kernel, out),
         // SAFETY (both): the instructions are present (checked above) and all loads are in
         // bounds (checked above: every offset lies in [min_offset, max_offset]).
         #[cfg(target_arch = "x86_64")]
-        Evaluation::Avx2 => unsafe { avx2::row(cx, cy, base, kernel, out) },
+        Evaluation::Avx2 => unsafe { avx2::row(ux, uy, base, kernel, out) },
         #[cfg(target_arch = "x86_64")]
-        Evaluation::Avx2Fma => unsafe { avx2::row_fma(cx, cy, base, kernel, out) },
+        Evaluation::Avx2Fma => unsafe { avx2::row_fma(ux, uy, base, kernel, out) },
         #[cfg(not(target_arch = "x86_64"))]
-        Evaluation::Avx2 | Evaluation::Avx2Fma => row_portable(cx, cy, base, kernel, out),
+        Evaluation::Avx2 | Evaluation::Avx2Fma => row_portable(ux, uy, base, kernel, out),
     }
 }
 
-fn row_portable(cx: &[f32], cy: &[f32], base: usize, kernel: &PlacedKernel<'_>, out: &mut [f32]) {
+fn row_portable(ux: &[f32], uy: &[f32], base: usize, kernel: &PlacedKernel<'_>, out: &mut [f32]) {
     // Centres in blocks that stay in L1 while the kernel is swept over them.
     const BLOCK: usize = 64;
     let inv_n = 1.0 / kernel.offsets.len() as f32;
@@ -118,11 +121,10 @@ fn row_portable(cx: &[f32], cy: &[f32], base: usize, kernel: &PlacedKernel<'_>, 
         let start = base + b * BLOCK;
         for ((&off, &a), &c) in kernel.offsets.iter().zip(kernel.wx).zip(kernel.wy) {
             let s = (start as isize + off) as usize;
-            let ux = &cx[s..s + len];
-            let uy = &cy[s..s + len];
+            let vx = &ux[s..s + len];
+            let vy = &uy[s..s + len];
             for i in 0..len {
-                let q = ux[i] * a + uy[i] * c;
-                acc[i] += q * q;
+                acc[i] += vx[i] * a + vy[i] * c;
             }
         }
         for v in acc.iter_mut() {
@@ -136,29 +138,24 @@ mod avx2 {
     use super::PlacedKernel;
     use std::arch::x86_64::*;
 
-    /// q = u·w, separately rounded (as the portable path) or fused.
+    /// acc + u·w: as the portable path (the dot rounded, then added), or with the dot fused,
+    /// which keeps the chain through `acc` one addition long.
     #[inline(always)]
-    unsafe fn dot<const FUSED: bool>(ux: __m256, wx: __m256, uy: __m256, wy: __m256) -> __m256 {
+    unsafe fn accumulate<const FUSED: bool>(
+        acc: __m256,
+        ux: __m256,
+        wx: __m256,
+        uy: __m256,
+        wy: __m256,
+    ) -> __m256 {
         // SAFETY: the callers enable AVX2, and FMA when FUSED.
         unsafe {
-            if FUSED {
+            let dot = if FUSED {
                 _mm256_fmadd_ps(uy, wy, _mm256_mul_ps(ux, wx))
             } else {
                 _mm256_add_ps(_mm256_mul_ps(ux, wx), _mm256_mul_ps(uy, wy))
-            }
-        }
-    }
-
-    /// acc + q², separately rounded or fused.
-    #[inline(always)]
-    unsafe fn add_square<const FUSED: bool>(acc: __m256, q: __m256) -> __m256 {
-        // SAFETY: the callers enable AVX2, and FMA when FUSED.
-        unsafe {
-            if FUSED {
-                _mm256_fmadd_ps(q, q, acc)
-            } else {
-                _mm256_add_ps(acc, _mm256_mul_ps(q, q))
-            }
+            };
+            _mm256_add_ps(acc, dot)
         }
     }
 
@@ -168,14 +165,14 @@ mod avx2 {
     /// every `i < out.len()` and every offset of the kernel.
     #[target_feature(enable = "avx2")]
     pub(super) unsafe fn row(
-        cx: &[f32],
-        cy: &[f32],
+        ux: &[f32],
+        uy: &[f32],
         base: usize,
         kernel: &PlacedKernel<'_>,
         out: &mut [f32],
     ) {
         // SAFETY: the caller's contract.
-        unsafe { body::<false>(cx, cy, base, kernel, out) }
+        unsafe { body::<false>(ux, uy, base, kernel, out) }
     }
 
     /// The row with AVX2 and fused multiply–add.
@@ -183,27 +180,27 @@ mod avx2 {
     /// SAFETY: AVX2 and FMA must be present; the bounds as for [`row`].
     #[target_feature(enable = "avx2,fma")]
     pub(super) unsafe fn row_fma(
-        cx: &[f32],
-        cy: &[f32],
+        ux: &[f32],
+        uy: &[f32],
         base: usize,
         kernel: &PlacedKernel<'_>,
         out: &mut [f32],
     ) {
         // SAFETY: the caller's contract.
-        unsafe { body::<true>(cx, cy, base, kernel, out) }
+        unsafe { body::<true>(ux, uy, base, kernel, out) }
     }
 
     #[inline(always)]
     unsafe fn body<const FUSED: bool>(
-        cx: &[f32],
-        cy: &[f32],
+        ux: &[f32],
+        uy: &[f32],
         base: usize,
         kernel: &PlacedKernel<'_>,
         out: &mut [f32],
     ) {
         let n = out.len();
         let inv_n = 1.0 / kernel.offsets.len() as f32;
-        let (px, py) = (cx.as_ptr(), cy.as_ptr());
+        let (px, py) = (ux.as_ptr(), uy.as_ptr());
         let o = out.as_mut_ptr();
         let points = || kernel.offsets.iter().zip(kernel.wx).zip(kernel.wy);
         let mut i = 0;
@@ -212,16 +209,16 @@ mod avx2 {
         unsafe {
             let inv = _mm256_set1_ps(inv_n);
             // Four registers of 8 centres at a time (eq. 6, with the partial sums z_i
-            // spread over lanes): q = u·w, then A += q².
+            // spread over lanes): R += u·w.
             while i + 32 <= n {
                 let mut acc = [_mm256_setzero_ps(); 4];
                 for ((&off, &wx), &wy) in points() {
                     let s = ((base + i) as isize + off) as usize;
                     let (bx, by) = (_mm256_set1_ps(wx), _mm256_set1_ps(wy));
                     for (k, a) in acc.iter_mut().enumerate() {
-                        let ux = _mm256_loadu_ps(px.add(s + 8 * k));
-                        let uy = _mm256_loadu_ps(py.add(s + 8 * k));
-                        *a = add_square::<FUSED>(*a, dot::<FUSED>(ux, bx, uy, by));
+                        let vx = _mm256_loadu_ps(px.add(s + 8 * k));
+                        let vy = _mm256_loadu_ps(py.add(s + 8 * k));
+                        *a = accumulate::<FUSED>(*a, vx, bx, vy, by);
                     }
                 }
                 for (k, a) in acc.iter().enumerate() {
@@ -236,10 +233,9 @@ mod avx2 {
                 let mut a = _mm256_setzero_ps();
                 for ((&off, &wx), &wy) in points() {
                     let s = ((base + at) as isize + off) as usize;
-                    let ux = _mm256_loadu_ps(px.add(s));
-                    let uy = _mm256_loadu_ps(py.add(s));
-                    let q = dot::<FUSED>(ux, _mm256_set1_ps(wx), uy, _mm256_set1_ps(wy));
-                    a = add_square::<FUSED>(a, q);
+                    let vx = _mm256_loadu_ps(px.add(s));
+                    let vy = _mm256_loadu_ps(py.add(s));
+                    a = accumulate::<FUSED>(a, vx, _mm256_set1_ps(wx), vy, _mm256_set1_ps(wy));
                 }
                 _mm256_storeu_ps(o.add(at), _mm256_mul_ps(a, inv));
                 i = at + 8;
@@ -250,13 +246,11 @@ mod avx2 {
             let mut acc = 0.0f32;
             for ((&off, &wx), &wy) in points() {
                 let s = ((base + i) as isize + off) as usize;
-                if FUSED {
-                    let q = cy[s].mul_add(wy, cx[s] * wx);
-                    acc = q.mul_add(q, acc);
+                acc += if FUSED {
+                    uy[s].mul_add(wy, ux[s] * wx)
                 } else {
-                    let q = cx[s] * wx + cy[s] * wy;
-                    acc += q * q;
-                }
+                    ux[s] * wx + uy[s] * wy
+                };
             }
             out[i] = acc * inv_n;
             i += 1;
@@ -283,50 +277,59 @@ mod tests {
         (offsets, lo, hi)
     }
 
-    /// A field of unit vectors pointing away from (x0, y0): every circle around it is a
-    /// perfect radial pattern, so A_r there is 1, and for a uniform field (a straight edge)
-    /// A_r is the mean of cos² over the circle, ½ up to the discretisation.
+    /// The double-angle field (cos 2θ, sin 2θ) of unit vectors at angle θ.
+    fn double_angle(x: f64, y: f64) -> (f32, f32) {
+        let n2 = (x * x + y * y).max(1e-24);
+        (((x * x - y * y) / n2) as f32, (2.0 * x * y / n2) as f32)
+    }
+
+    /// Fields of unit vectors around (x0, y0), in double-angle form against the kernel's
+    /// double-angle radial directions: a radial pattern (a ball's rim) responds 1, a uniform
+    /// field (a straight edge, a smooth shading) 0 up to the discretisation, a tangential
+    /// pattern −1.
     #[test]
-    fn radial_field_gives_unit_affinity_and_uniform_field_one_half() {
+    fn radial_field_responds_one_uniform_field_zero_and_tangential_field_minus_one() {
         let (w, h) = (41usize, 41usize);
         let (x0, y0) = (20.0f64, 20.0f64);
-        let mut cx = vec![0.0f32; w * h];
-        let mut cy = vec![0.0f32; w * h];
-        for y in 0..h {
-            for x in 0..w {
-                let (dx, dy) = (x as f64 - x0, y as f64 - y0);
-                let n = dx.hypot(dy).max(1e-12);
-                cx[y * w + x] = (dx / n) as f32;
-                cy[y * w + x] = (dy / n) as f32;
+        let field = |f: &dyn Fn(f64, f64) -> (f64, f64)| {
+            let (mut ux, mut uy) = (vec![0.0f32; w * h], vec![0.0f32; w * h]);
+            for y in 0..h {
+                for x in 0..w {
+                    let (vx, vy) = f(x as f64 - x0, y as f64 - y0);
+                    (ux[y * w + x], uy[y * w + x]) = double_angle(vx, vy);
+                }
             }
-        }
-        let uniform_x = vec![1.0f32; w * h];
-        let zeros = vec![0.0f32; w * h];
+            (ux, uy)
+        };
+        let radial = field(&|dx, dy| (dx, dy));
+        let uniform = field(&|_, _| (1.0, 0.0));
+        let tangential = field(&|dx, dy| (-dy, dx));
         for r in [3usize, 7, 12] {
             let k = CircleKernel::new(r);
             let (offsets, lo, hi) = placed(&k, w);
             let kernel = PlacedKernel {
                 offsets: &offsets,
-                wx: &k.wx,
-                wy: &k.wy,
+                wx: &k.w2x,
+                wy: &k.w2y,
                 min_offset: lo,
                 max_offset: hi,
             };
             let mut out = [0.0f32; 1];
             let all = [Evaluation::Portable, Evaluation::Avx2, Evaluation::Avx2Fma];
             for evaluation in all.into_iter().filter(|e| e.is_available()) {
-                affinity_row(evaluation, &cx, &cy, 20 * w + 20, &kernel, &mut out);
-                assert!((out[0] - 1.0).abs() < 1e-5);
-                affinity_row(
-                    evaluation,
-                    &uniform_x,
-                    &zeros,
-                    20 * w + 20,
-                    &kernel,
-                    &mut out,
-                );
-                // Σ cos²θ over the symmetric digital circle: ½ within the digital error.
-                assert!((out[0] - 0.5).abs() < 0.02, "r = {r}: {}", out[0]);
+                for ((ux, uy), expected, tolerance) in [
+                    (&radial, 1.0, 1e-5),
+                    // Σ cos 2θ over the symmetric digital circle: 0 within its digital error.
+                    (&uniform, 0.0, 0.04),
+                    (&tangential, -1.0, 1e-5),
+                ] {
+                    response_row(evaluation, ux, uy, 20 * w + 20, &kernel, &mut out);
+                    assert!(
+                        (out[0] - expected).abs() < tolerance,
+                        "r = {r}, {evaluation:?}: {} against {expected}",
+                        out[0]
+                    );
+                }
             }
         }
     }
@@ -357,20 +360,20 @@ mod tests {
             for len in [1usize, 7, 8, 9, 31, 32, 45, 97 - 2 * r] {
                 let base = r * w + r;
                 let mut portable = vec![0.0f32; len];
-                affinity_row(Evaluation::Portable, &cx, &cy, base, &kernel, &mut portable);
+                response_row(Evaluation::Portable, &cx, &cy, base, &kernel, &mut portable);
                 if Evaluation::Avx2.is_available() {
                     let mut avx2 = vec![1.0f32; len];
-                    affinity_row(Evaluation::Avx2, &cx, &cy, base, &kernel, &mut avx2);
+                    response_row(Evaluation::Avx2, &cx, &cy, base, &kernel, &mut avx2);
                     for (p, a) in portable.iter().zip(&avx2) {
                         assert_eq!(p.to_bits(), a.to_bits());
                     }
                 }
                 if Evaluation::Avx2Fma.is_available() {
                     let mut fused = vec![1.0f32; len];
-                    affinity_row(Evaluation::Avx2Fma, &cx, &cy, base, &kernel, &mut fused);
+                    response_row(Evaluation::Avx2Fma, &cx, &cy, base, &kernel, &mut fused);
                     for (p, f) in portable.iter().zip(&fused) {
-                        // A sum of 4p non-negative terms: relative error of a few ulps.
-                        assert!((p - f).abs() <= 1e-5 * p.abs().max(1e-3), "{p} vs {f}");
+                        // A mean of 4p terms of magnitude ≤ 2: an absolute error of a few ulps.
+                        assert!((p - f).abs() <= 1e-5, "{p} vs {f}");
                     }
                 }
             }

@@ -4,6 +4,7 @@ use serde::Deserialize;
 use thiserror::Error;
 
 use crate::affinity::Evaluation;
+use crate::search::Thresholds;
 
 /// Everything the detector can be tuned with. Unknown keys are refused; missing keys take
 /// the defaults below.
@@ -18,12 +19,23 @@ pub struct DetectorConfig {
     /// Largest radius followed while tracking, in pixels: the ball grows as it approaches.
     /// Default 64, a 9 cm ball at about 0.8 m with the paper's lens.
     pub track_radius_max_px: usize,
-    /// α_min: least affinity A_r (eq. 3) of a candidate, in [0, 1]. Default 0.6: random
-    /// gradient directions average ½·|C|² (see `affinity`), a clean circle is near 1.
+    /// α_min: least affinity A_r (eq. 3) of a candidate, in [0, 1]. Default 0.45 (the paper
+    /// gives no value): random gradient directions average ½·|C|² (see `affinity`), a clean
+    /// circle is near 1. The response S_r below is what tells a ball from the shading and
+    /// clutter around it; measured on the simulated camera's frames, α_min above 0.45 only
+    /// loses balls under sensor noise, whose rim's purity it lowers.
     pub alpha_min: f32,
     /// Least affinity of a candidate on the subsampled image of the pyramid, where the
-    /// coarser circle fits the edge less well. Default 0.45.
+    /// coarser circle fits the edge less well. Default 0.35.
     pub alpha_min_coarse: f32,
+    /// Least radial-minus-tangential response S_r = 2·A_r − M_r of a candidate, in [0, 1]
+    /// (see the search): 0 for a smooth shading or a straight edge, 1 for a clean circle.
+    /// It ranks the candidates and picks each centre's radius. Default 0.5: clutter reaches
+    /// 0.44 on the simulated camera's ball-free frames and just under 0.5 on the detector
+    /// tests' cluttered ones.
+    pub response_min: f32,
+    /// Least response S_r on the subsampled image of the pyramid. Default 0.3.
+    pub response_min_coarse: f32,
     /// Most circles reported per frame, best first. Default 3.
     pub max_candidates: usize,
     /// Most candidates of the subsampled image confirmed at full resolution. Default 8.
@@ -48,8 +60,10 @@ impl Default for DetectorConfig {
             radius_min_px: 10,
             radius_max_px: 14,
             track_radius_max_px: 64,
-            alpha_min: 0.6,
-            alpha_min_coarse: 0.45,
+            alpha_min: 0.45,
+            alpha_min_coarse: 0.35,
+            response_min: 0.5,
+            response_min_coarse: 0.3,
             max_candidates: 3,
             coarse_candidates: 8,
             nms_radius_factor: 1.0,
@@ -81,6 +95,8 @@ pub struct WindowConfig {
     /// says where the ball is and how large, and the sub-pixel verification still requires
     /// a circular edge, so a ball whose shaded side or noise lowers its affinity is kept.
     pub alpha_min: f32,
+    /// Least response S_r inside the window. Default 0.2, for the same reason.
+    pub response_min: f32,
 }
 
 impl Default for WindowConfig {
@@ -91,6 +107,7 @@ impl Default for WindowConfig {
             radius_margin_px: 2,
             min_centre_slack_px: 3,
             alpha_min: 0.4,
+            response_min: 0.2,
         }
     }
 }
@@ -202,6 +219,22 @@ pub enum ConfigError {
 }
 
 impl DetectorConfig {
+    /// What a candidate of the full-resolution image must reach.
+    pub(crate) fn full_resolution_thresholds(&self) -> Thresholds {
+        Thresholds {
+            alpha_min: self.alpha_min,
+            response_min: self.response_min,
+        }
+    }
+
+    /// What a candidate inside the tracking window must reach.
+    pub(crate) fn window_thresholds(&self) -> Thresholds {
+        Thresholds {
+            alpha_min: self.window.alpha_min,
+            response_min: self.window.response_min,
+        }
+    }
+
     /// Checks the values against each other.
     pub fn validate(&self) -> Result<(), ConfigError> {
         if self.radius_min_px == 0
@@ -218,6 +251,9 @@ impl DetectorConfig {
             ("alpha_min", self.alpha_min),
             ("alpha_min_coarse", self.alpha_min_coarse),
             ("window.alpha_min", self.window.alpha_min),
+            ("response_min", self.response_min),
+            ("response_min_coarse", self.response_min_coarse),
+            ("window.response_min", self.window.response_min),
         ] {
             if !(0.0..=1.0).contains(&value) {
                 return Err(ConfigError::Threshold { name, value });

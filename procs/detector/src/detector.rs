@@ -6,7 +6,7 @@ use thiserror::Error;
 use crate::affinity::{Evaluation, EvaluationError};
 use crate::config::{ConfigError, DetectorConfig};
 use crate::image::{GreyImage, subsample};
-use crate::search::{Peak, Searcher, suppress_non_maxima};
+use crate::search::{Peak, Searcher, Thresholds, suppress_non_maxima};
 use crate::sobel::Region;
 use crate::subpixel::Refiner;
 
@@ -259,7 +259,7 @@ impl Detector {
                 });
             }
             let window = self.tracking_window(&track, stamp_nanos);
-            self.search_window(image, &window, self.config.window.alpha_min);
+            self.search_window(image, &window, self.config.window_thresholds());
             search = if self.circles.is_empty() {
                 self.lost_radius_px =
                     Some(window.radius_min_px.midpoint(window.radius_max_px) as f64);
@@ -334,7 +334,7 @@ impl Detector {
                 radius_limit_px: limit,
             });
         }
-        self.search_window(image, window, self.config.window.alpha_min);
+        self.search_window(image, window, self.config.window_thresholds());
         Ok(&self.circles)
     }
 
@@ -414,7 +414,7 @@ impl Detector {
                 whole,
                 r_lo,
                 r_hi,
-                self.config.alpha_min,
+                self.config.full_resolution_thresholds(),
             );
             self.keep_distinct_peaks();
         } else {
@@ -448,7 +448,10 @@ impl Detector {
             whole,
             c_lo,
             c_hi,
-            c.alpha_min_coarse,
+            Thresholds {
+                alpha_min: c.alpha_min_coarse,
+                response_min: c.response_min_coarse,
+            },
         );
         self.coarse.clear();
         suppress_non_maxima(
@@ -473,7 +476,7 @@ impl Detector {
                 region,
                 lo,
                 hi,
-                self.config.alpha_min,
+                self.config.full_resolution_thresholds(),
             );
             // Clutter beside the ball can outscore it in the region; the verification of
             // the sub-pixel step later tells them apart.
@@ -486,16 +489,21 @@ impl Detector {
                 .min(room);
             self.confirmed.extend_from_slice(&self.searcher.peaks[..n]);
         }
-        // Confirmations come in coarse order; the full-resolution score decides.
+        // Confirmations come in coarse order; the full-resolution response decides.
         self.confirmed.sort_unstable_by(|a, b| {
-            b.score
-                .total_cmp(&a.score)
+            b.rank
+                .total_cmp(&a.rank)
                 .then(a.y.cmp(&b.y))
                 .then(a.x.cmp(&b.x))
         });
     }
 
-    fn search_window(&mut self, image: &GreyImage<'_>, window: &SearchWindow, alpha_min: f32) {
+    fn search_window(
+        &mut self,
+        image: &GreyImage<'_>,
+        window: &SearchWindow,
+        thresholds: Thresholds,
+    ) {
         self.confirmed.clear();
         let half = i64::try_from(window.side_px / 2).unwrap_or(i64::MAX);
         // Saturating float-to-int conversion: far-off windows clip to nothing.
@@ -508,7 +516,7 @@ impl Detector {
             region,
             window.radius_min_px,
             window.radius_max_px,
-            alpha_min,
+            thresholds,
         );
         self.keep_distinct_peaks();
         self.finish();

@@ -17,6 +17,10 @@ pub(crate) struct CircleKernel {
     pub wx: Vec<f32>,
     /// y components of the radial unit vectors.
     pub wy: Vec<f32>,
+    /// cos 2φ of each radial direction φ: the double-angle form the response sweep uses.
+    pub w2x: Vec<f32>,
+    /// sin 2φ of each radial direction φ.
+    pub w2y: Vec<f32>,
 }
 
 impl CircleKernel {
@@ -33,6 +37,8 @@ impl CircleKernel {
             dy: Vec::with_capacity(points.len()),
             wx: Vec::with_capacity(points.len()),
             wy: Vec::with_capacity(points.len()),
+            w2x: Vec::with_capacity(points.len()),
+            w2y: Vec::with_capacity(points.len()),
         };
         for (x, y) in points {
             let norm = f64::from(x).hypot(f64::from(y));
@@ -40,6 +46,9 @@ impl CircleKernel {
             kernel.dy.push(y);
             kernel.wx.push((f64::from(x) / norm) as f32);
             kernel.wy.push((f64::from(y) / norm) as f32);
+            let (x, y) = (f64::from(x), f64::from(y));
+            kernel.w2x.push(((x * x - y * y) / (norm * norm)) as f32);
+            kernel.w2y.push((2.0 * x * y / (norm * norm)) as f32);
         }
         kernel
     }
@@ -104,6 +113,10 @@ mod tests {
                 // The unit vector points from the centre to the point.
                 assert!(f64::from(sut.wx[k]) * f64::from(x) >= 0.0);
                 assert!(f64::from(sut.wy[k]) * f64::from(y) >= 0.0);
+                // The double angle of that direction: (cos 2φ, sin 2φ).
+                let (c, s) = (f64::from(sut.wx[k]), f64::from(sut.wy[k]));
+                assert!((f64::from(sut.w2x[k]) - (c * c - s * s)).abs() < 1e-6);
+                assert!((f64::from(sut.w2y[k]) - 2.0 * c * s).abs() < 1e-6);
             }
             // A closed 8-connected curve: consecutive points (by angle) are neighbours.
             for k in 0..sut.len() {

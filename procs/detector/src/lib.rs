@@ -1,7 +1,10 @@
 //! The ball detector of section IV of the paper: finds circles in a grey image by their
 //! circular response to the contrast-normalised Sobel filter (eq. 1–6), first over the whole
 //! image through a pyramid, then in a tracking window placed from the previous position,
-//! velocity and radius, and refines each circle below a pixel (IV-D).
+//! velocity and radius, and refines each circle below a pixel (IV-D). Each centre's radius
+//! and the order of the candidates come from the radial-minus-tangential part of the
+//! affinity, which a ball's own shading does not imitate; the paper's affinity thresholds
+//! them (see `search`).
 //!
 //! The algorithm is pure: images come in as borrowed pixels, time as an argument, and a
 //! [`Detector`] allocates all its buffers when built, none per frame. Pixel coordinates

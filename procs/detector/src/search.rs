@@ -1,18 +1,41 @@
-//! The search for circle centres in a region: C over the region, the affinity matrices
-//! A_r over Ξ_r for r⁻ ≤ r ≤ r⁺ (eq. 3), local maxima over α_min, non-maximum suppression.
+//! The search for circle centres in a region: C over the region, the circular responses over
+//! Ξ_r for r⁻ ≤ r ≤ r⁺ (eq. 3), local maxima whose affinity A_r reaches α_min, non-maximum
+//! suppression.
+//!
+//! Which radius a centre takes, and which centres are the best, is decided by the
+//! radial-minus-tangential response S_r = 1/(4p)·Σₖ ((u_k·r_k)² − (u_k·t_k)²) = 2·A_r − M_r,
+//! where t_k is the tangent and M_r the mean purity |C|² on the circle, rather than by A_r
+//! itself. A smooth gradient field, such as the shading inside a ball lit from above, gives
+//! every circle within it A_r ≈ ½·|C|² whatever its centre and radius, so the strongest A_r
+//! is often a small circle inside the ball rather than its rim; such a field gives S_r ≈ 0,
+//! and only a radial pattern gives S_r near 1. With the double-angle identity
+//! (u·r)² − (u·t)² = (u_x² − u_y², 2·u_x·u_y)·(cos 2φ, sin 2φ), S_r is a plain correlation,
+//! as cheap as eq. 5. The paper's A_r (eq. 1) is then evaluated at each local maximum and
+//! thresholded by α_min, as in eq. 3.
 
-use crate::affinity::{Evaluation, PlacedKernel, affinity_row};
+use crate::affinity::{Evaluation, PlacedKernel, response_row};
 use crate::image::GreyImage;
 use crate::kernel::CircleKernel;
 use crate::sobel::{Region, contrast_normalised_sobel};
 
-/// An integer circle: a centre pixel, a radius and the affinity A_r there.
+/// An integer circle: a centre pixel, a radius, the affinity A_r there and the response S_r
+/// that ranks it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct Peak {
     pub x: usize,
     pub y: usize,
     pub radius: usize,
     pub score: f32,
+    pub rank: f32,
+}
+
+/// What a local maximum must reach to become a peak.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Thresholds {
+    /// α_min on the affinity A_r.
+    pub alpha_min: f32,
+    /// Least response S_r.
+    pub response_min: f32,
 }
 
 /// The kernels K_r for r = 1..=max and the buffers of a search, allocated once for images
@@ -21,6 +44,10 @@ pub(crate) struct Searcher {
     kernels: Vec<CircleKernel>,
     cx: Vec<f32>,
     cy: Vec<f32>,
+    /// The double-angle field of C: C_X² − C_Y² and 2·C_X·C_Y.
+    da: Vec<f32>,
+    db: Vec<f32>,
+    /// Best response S_r of each centre over the radii.
     best: Vec<f32>,
     /// Radius of the best affinity, as u32 so the merge vectorises with `best`.
     best_radius: Vec<u32>,
@@ -42,6 +69,8 @@ impl Searcher {
             kernels,
             cx: vec![0.0; area],
             cy: vec![0.0; area],
+            da: vec![0.0; area],
+            db: vec![0.0; area],
             best: vec![0.0; area],
             best_radius: vec![0; area],
             row: vec![0.0; max_width],
@@ -55,11 +84,12 @@ impl Searcher {
         self.kernels.len()
     }
 
-    /// Finds in `region` of `image` the centres whose best affinity over the radii
-    /// `r_lo..=r_hi` is at least `alpha` and is a local maximum over its 8 neighbours, and
-    /// leaves them in `peaks`, best first. Centres for radius r are those of Ξ_r of the region
-    /// (eq. 3): at least r pixels inside it, so the circle lies in the region. `region` must
-    /// lie inside the image, `r_hi` must not exceed [`Self::radius_max`].
+    /// Finds in `region` of `image` the centres whose best response S_r over the radii
+    /// `r_lo..=r_hi` is a local maximum over its 8 neighbours and reaches `thresholds`, with
+    /// the affinity A_r of that radius, and leaves them in `peaks`, best first. Centres for
+    /// radius r are those of Ξ_r of the region (eq. 3): at least r pixels inside it, so the
+    /// circle lies in the region. `region` must lie inside the image, `r_hi` must not exceed
+    /// [`Self::radius_max`].
     pub fn search(
         &mut self,
         evaluation: Evaluation,
@@ -67,7 +97,7 @@ impl Searcher {
         region: Region,
         r_lo: usize,
         r_hi: usize,
-        alpha: f32,
+        thresholds: Thresholds,
     ) {
         self.peaks.clear();
         let r_lo = r_lo.max(1);
@@ -77,6 +107,16 @@ impl Searcher {
         let r_hi = r_hi.min(self.kernels.len());
         let wide = evaluation != Evaluation::Portable;
         contrast_normalised_sobel(image, region, &mut self.cx, &mut self.cy, wide);
+        let area = region.width * region.height;
+        for (((a, b), &x), &y) in self.da[..area]
+            .iter_mut()
+            .zip(&mut self.db[..area])
+            .zip(&self.cx[..area])
+            .zip(&self.cy[..area])
+        {
+            *a = x * x - y * y;
+            *b = 2.0 * x * y;
+        }
         // Centres of the smallest radius span the widest box.
         let (bx0, by0) = (region.x0 + r_lo, region.y0 + r_lo);
         let (bw, bh) = (region.width - 2 * r_lo, region.height - 2 * r_lo);
@@ -98,8 +138,8 @@ impl Searcher {
             );
             let placed = PlacedKernel {
                 offsets: &self.offsets,
-                wx: &kernel.wx,
-                wy: &kernel.wy,
+                wx: &kernel.w2x,
+                wy: &kernel.w2y,
                 min_offset: self.offsets.iter().copied().min().unwrap_or(0),
                 max_offset: self.offsets.iter().copied().max().unwrap_or(0),
             };
@@ -107,7 +147,7 @@ impl Searcher {
             let row = &mut self.row[..n];
             for y in region.y0 + r..region.y0 + region.height - r {
                 let base = (y - region.y0) * rw + r;
-                affinity_row(evaluation, &self.cx, &self.cy, base, &placed, row);
+                response_row(evaluation, &self.da, &self.db, base, &placed, row);
                 let start = (y - by0) * bw + (region.x0 + r - bx0);
                 let best = &mut self.best[start..start + n];
                 let best_radius = &mut self.best_radius[start..start + n];
@@ -121,15 +161,32 @@ impl Searcher {
                 }
             }
         }
-        self.collect_peaks(bx0, by0, bw, bh, alpha);
+        self.collect_peaks(region, r_lo, thresholds);
     }
 
-    fn collect_peaks(&mut self, bx0: usize, by0: usize, bw: usize, bh: usize, alpha: f32) {
+    /// The affinity A_r of eq. 1 at the centre `(x, y)` of the region, from C.
+    fn affinity(&self, region: Region, x: usize, y: usize, radius: usize) -> f32 {
+        let kernel = &self.kernels[radius - 1];
+        let rw = region.width;
+        let (cx, cy) = (x - region.x0, y - region.y0);
+        let mut sum = 0.0f32;
+        for k in 0..kernel.len() {
+            let i = (cy as isize + kernel.dy[k] as isize) as usize * rw
+                + (cx as isize + kernel.dx[k] as isize) as usize;
+            let q = self.cx[i] * kernel.wx[k] + self.cy[i] * kernel.wy[k];
+            sum += q * q;
+        }
+        sum / kernel.len() as f32
+    }
+
+    fn collect_peaks(&mut self, region: Region, r_lo: usize, thresholds: Thresholds) {
+        let (bx0, by0) = (region.x0 + r_lo, region.y0 + r_lo);
+        let (bw, bh) = (region.width - 2 * r_lo, region.height - 2 * r_lo);
         let best = &self.best[..bw * bh];
         for j in 0..bh {
             for i in 0..bw {
                 let v = best[j * bw + i];
-                if v < alpha || v <= 0.0 {
+                if v < thresholds.response_min || v <= 0.0 {
                     continue;
                 }
                 // Strictly above the neighbours scanned before, at least the ones after:
@@ -152,20 +209,27 @@ impl Searcher {
                         }
                     }
                 }
-                if is_peak && self.peaks.len() < self.peaks.capacity() {
+                if !is_peak || self.peaks.len() >= self.peaks.capacity() {
+                    continue;
+                }
+                let (x, y) = (bx0 + i, by0 + j);
+                let radius = self.best_radius[j * bw + i] as usize;
+                let score = self.affinity(region, x, y, radius);
+                if score >= thresholds.alpha_min {
                     self.peaks.push(Peak {
-                        x: bx0 + i,
-                        y: by0 + j,
-                        radius: self.best_radius[j * bw + i] as usize,
-                        score: v,
+                        x,
+                        y,
+                        radius,
+                        score,
+                        rank: v,
                     });
                 }
             }
         }
         // Best first; ties in scan order, so the result never depends on the sort.
         self.peaks.sort_unstable_by(|a, b| {
-            b.score
-                .total_cmp(&a.score)
+            b.rank
+                .total_cmp(&a.rank)
                 .then(a.y.cmp(&b.y))
                 .then(a.x.cmp(&b.x))
         });
@@ -223,7 +287,11 @@ mod tests {
             width: w,
             height: h,
         };
-        sut.search(Evaluation::Portable, &image, region, 6, 12, 0.5);
+        let thresholds = Thresholds {
+            alpha_min: 0.5,
+            response_min: 0.3,
+        };
+        sut.search(Evaluation::Portable, &image, region, 6, 12, thresholds);
         let best = sut.peaks[0];
         assert_eq!((best.x, best.y, best.radius), (27, 22, 9));
         // An aliased binary disc has staircase edges of purity |C| ≈ 0.8, so A ≈ 0.6; flat
@@ -232,6 +300,47 @@ mod tests {
         let mut kept = Vec::new();
         suppress_non_maxima(&sut.peaks, 1.0, 5, &mut kept);
         assert_eq!(kept.len(), 1, "one disc, one candidate: {kept:?}");
+    }
+
+    /// A ball lit from above: bright at the top, shaded down to the background's grey at the
+    /// bottom, so the lower rim has no edge at all. Its smooth shading gives every circle
+    /// inside it an affinity near ½, as high as the half-visible rim's; the response still
+    /// puts the best peak on the ball's centre with its radius.
+    #[test]
+    fn a_shaded_balls_rim_outranks_the_circles_inside_its_shading() {
+        let (w, h) = (90usize, 90usize);
+        let (xc, yc, r) = (44.0f64, 46.0f64, 18.0f64);
+        let pixels: Vec<u8> = (0..w * h)
+            .map(|i| {
+                let (x, y) = ((i % w) as f64 - xc, (i / w) as f64 - yc);
+                if x.hypot(y) <= r {
+                    // 200 at the top down to the background's 80 at the bottom.
+                    (80.0 + 120.0 * (r - y) / (2.0 * r)) as u8
+                } else {
+                    80
+                }
+            })
+            .collect();
+        let image = GreyImage::new(&pixels, w, h, w).unwrap();
+        let mut sut = Searcher::new(w, h, 24);
+        let region = Region {
+            x0: 0,
+            y0: 0,
+            width: w,
+            height: h,
+        };
+        let thresholds = Thresholds {
+            alpha_min: 0.3,
+            response_min: 0.2,
+        };
+        sut.search(Evaluation::Portable, &image, region, 6, 22, thresholds);
+        let best = sut.peaks[0];
+        assert!(
+            (best.x as f64 - xc).abs() <= 1.0
+                && (best.y as f64 - yc).abs() <= 2.0
+                && (best.radius as f64 - r).abs() <= 1.0,
+            "best peak {best:?}"
+        );
     }
 
     #[test]
@@ -246,7 +355,11 @@ mod tests {
             width: w,
             height: h,
         };
-        sut.search(Evaluation::Portable, &image, region, 3, 10, 0.1);
+        let low = Thresholds {
+            alpha_min: 0.1,
+            response_min: 0.01,
+        };
+        sut.search(Evaluation::Portable, &image, region, 3, 10, low);
         assert!(sut.peaks.is_empty());
         let tiny = Region {
             x0: 5,
@@ -254,7 +367,11 @@ mod tests {
             width: 6,
             height: 6,
         };
-        sut.search(Evaluation::Portable, &image, tiny, 3, 10, 0.0);
+        let none = Thresholds {
+            alpha_min: 0.0,
+            response_min: 0.0,
+        };
+        sut.search(Evaluation::Portable, &image, tiny, 3, 10, none);
         assert!(sut.peaks.is_empty());
     }
 
@@ -268,6 +385,7 @@ mod tests {
             y,
             radius,
             score,
+            rank: score,
         };
         let sorted = [p(50, 50, 8, 0.9), p(51, 50, 9, 0.85), p(52, 50, 17, 0.7)];
         let mut out = Vec::new();
@@ -282,6 +400,7 @@ mod tests {
             y,
             radius: 10,
             score,
+            rank: score,
         };
         let sorted = [
             p(50, 50, 0.9),

@@ -102,7 +102,8 @@ fn refined_centre_and_radius_errors_meet_the_bounds_over_radii_8_to_40_px() {
 
 /// Fig. 11: a 9 cm ball at 15 distances 30 cm apart; the distance follows from the radius
 /// as Z = f·R/r; its error normalised to the ball's radius, with and without the sub-pixel
-/// step, over a few positions at each distance.
+/// step, over a few positions in the 30 cm bin of each distance (a ball at one fixed depth
+/// would favour the integer radius wherever that depth's radius happens to be whole).
 #[test]
 fn distance_from_radius_error_is_smaller_with_refinement_at_every_distance() {
     // A lens of the paper's class: its 9 cm ball spans 10–14 px at 5–6 m.
@@ -112,11 +113,12 @@ fn distance_from_radius_error_is_smaller_with_refinement_at_every_distance() {
     let (mut refined, mut integer) = detectors();
     let mut total = (0.0, 0.0);
     for step in 0..15 {
-        let distance_m = 1.6 + 0.3 * step as f64;
-        let r = FOCAL_PX * BALL_RADIUS_M / distance_m;
+        let bin_m = 1.6 + 0.3 * step as f64;
         let (mut err_refined, mut err_integer) = (0.0, 0.0);
         let positions = 4;
         for _ in 0..positions {
+            let distance_m = bin_m + rng.random_range(-0.15..0.15);
+            let r = FOCAL_PX * BALL_RADIUS_M / distance_m;
             let x = W as f64 / 2.0 + rng.random_range(-0.5..0.5);
             let y = H as f64 / 2.0 + rng.random_range(-0.5..0.5);
             // A fixed ball: no blur, the lab's steady lighting.
@@ -138,9 +140,10 @@ fn distance_from_radius_error_is_smaller_with_refinement_at_every_distance() {
             err_integer += distance_error(&raw[0]) / positions as f64;
         }
         eprintln!(
-            "{distance_m:.1} m (r = {r:.2} px): |ΔZ|/R refined {err_refined:.3}, integer {err_integer:.3}"
+            "{bin_m:.1} m (r ≈ {:.1} px): |ΔZ|/R refined {err_refined:.3}, integer {err_integer:.3}",
+            FOCAL_PX * BALL_RADIUS_M / bin_m
         );
-        assert!(err_refined < err_integer, "at {distance_m:.1} m");
+        assert!(err_refined < err_integer, "at {bin_m:.1} m");
         total.0 += err_refined;
         total.1 += err_integer;
     }

@@ -106,12 +106,13 @@ struct Bounds {
 /// (a regression guard), and prints how they compare with the bounds.
 ///
 /// The bounds are NOT met yet on the cell's rendered frames with the whole-frame
-/// search over 8–40 px: the detector misses over a quarter of still balls and three fifths
-/// under 2–6 DN of noise, where the ball's affinity falls below α_min (the shaded lower rim
-/// against a floor of similar grey contributes little radial gradient, and noise dilutes
-/// the rest), and the blurred ball (3.3 px of mean travel, up to 13 px) is measured 0.8 px
-/// off the centre of the exposure's mean silhouette. The centre and radius errors of the
-/// balls it does find meet the bounds on still frames and under noise.
+/// search over 8–40 px. The detector misses a tenth of still balls and a third under 2–6 DN
+/// of noise: the ball's lower half, shaded, against a floor of similar grey gives its rim
+/// little radial gradient, and noise dilutes the rest until the response falls below
+/// `response_min`, which clutter reaches on ball-free frames. The blurred ball (3.1 px of
+/// mean travel, up to 13 px) is measured 0.7 px off the centre of the exposure's mean
+/// silhouette. The centre error meets the bound under noise; on still and variously lit
+/// balls, whose shaded lower rim the contour search places less well, it does not.
 fn assert_reached(condition: Condition, seed: u64, reached: Bounds) {
     let m = measure(condition, seed);
     let name = condition.name();
@@ -139,9 +140,9 @@ fn assert_reached(condition: Condition, seed: u64, reached: Bounds) {
 #[test]
 fn a_still_ball_is_found_with_sub_pixel_centre_and_radius() {
     let reached = Bounds {
-        detection_rate: 0.72,
-        centre_rms_px: 0.16,
-        radius_rms_px: 0.12,
+        detection_rate: 0.89,
+        centre_rms_px: 0.24,
+        radius_rms_px: 0.18,
     };
     assert_reached(Condition::Static, 11, reached);
 }
@@ -149,9 +150,9 @@ fn a_still_ball_is_found_with_sub_pixel_centre_and_radius() {
 #[test]
 fn a_ball_blurred_by_its_motion_and_the_cameras_is_found_near_its_mean_silhouette() {
     let reached = Bounds {
-        detection_rate: 0.76,
-        centre_rms_px: 0.83,
-        radius_rms_px: 0.6,
+        detection_rate: 0.84,
+        centre_rms_px: 0.74,
+        radius_rms_px: 0.54,
     };
     assert_reached(Condition::Blur, 12, reached);
 }
@@ -159,9 +160,9 @@ fn a_ball_blurred_by_its_motion_and_the_cameras_is_found_near_its_mean_silhouett
 #[test]
 fn a_ball_under_sensor_noise_is_found_with_sub_pixel_accuracy() {
     let reached = Bounds {
-        detection_rate: 0.4,
-        centre_rms_px: 0.09,
-        radius_rms_px: 0.06,
+        detection_rate: 0.64,
+        centre_rms_px: 0.12,
+        radius_rms_px: 0.08,
     };
     assert_reached(Condition::Noise, 13, reached);
 }
@@ -169,9 +170,9 @@ fn a_ball_under_sensor_noise_is_found_with_sub_pixel_accuracy() {
 #[test]
 fn a_ball_under_dim_or_bright_light_and_shadows_is_found_with_sub_pixel_accuracy() {
     let reached = Bounds {
-        detection_rate: 0.82,
-        centre_rms_px: 0.17,
-        radius_rms_px: 0.13,
+        detection_rate: 0.94,
+        centre_rms_px: 0.32,
+        radius_rms_px: 0.25,
     };
     assert_reached(Condition::Light, 14, reached);
 }
