@@ -4,44 +4,14 @@
 //! cell's gripper; and only the camera reads the cell's ground truth.
 
 use std::collections::BTreeSet;
-use std::net::UdpSocket;
 use std::time::{Duration, Instant};
 
-use monocatch_e2e::{Process, TIMEOUT, unique_domain};
-use nalgebra::{Point3, Unit, Vector3};
+use monocatch_e2e::{Process, TIMEOUT, free_udp_port, joint_list, unique_domain, watch_pose};
 use shared_types::bus::Bus;
-use shared_types::kinematics::{ClikOptions, ClikTarget, JointVector, SmartSixOnTrack};
 use shared_types::messages::{CellEvent, ThrowOutcome};
 use shared_types::services::{CELL_EVENTS, DETECTIONS, ESTIMATES, TRUTH};
 
-/// A UDP port on the loopback interface that nothing listens on now.
-fn free_udp_port() -> u16 {
-    let socket = UdpSocket::bind("127.0.0.1:0").expect("an ephemeral port");
-    socket.local_addr().expect("its address").port()
-}
-
 const THROWS: u64 = 2;
-
-/// Joints that keep the camera where the arm's default pose puts it, its optical axis on the
-/// middle of the thrower's release region of airborne throws (x 6–7 m, y ±0.5 m, 1.2–2.0 m
-/// high): where an operator aims the camera before a series of throws.
-fn watch_pose() -> [f64; 7] {
-    let robot = SmartSixOnTrack::default();
-    let start = JointVector::from([0.0, 0.8, -0.5, 0.0, -0.3, 0.0, 0.0]);
-    let camera = robot.world_from_camera(&start).translation.vector;
-    let target = ClikTarget::CameraPositionAndAxis {
-        position_in_world: Point3::from(camera),
-        approach_in_world: Unit::new_normalize(Vector3::new(6.5, 0.0, 1.6) - camera),
-    };
-    let solution = robot
-        .clik(&target, &start, &ClikOptions::default())
-        .expect("the watch pose is reachable");
-    solution.q.into()
-}
-
-fn joint_list(q: &[f64; 7]) -> String {
-    q.iter().map(f64::to_string).collect::<Vec<_>>().join(",")
-}
 
 #[test]
 fn throws_are_seen_and_judged_by_the_cell_and_only_the_camera_reads_ground_truth() {

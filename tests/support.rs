@@ -3,11 +3,15 @@
 //! never leave one running.
 
 use std::io::{BufRead, BufReader};
+use std::net::UdpSocket;
 use std::path::PathBuf;
 use std::process::{Child, ChildStdout, Command, ExitStatus, Stdio};
 use std::sync::OnceLock;
 use std::sync::mpsc::{Receiver, channel};
 use std::time::{Duration, Instant};
+
+use nalgebra::{Point3, Unit, Vector3};
+use shared_types::kinematics::{ClikOptions, ClikTarget, JointVector, SmartSixOnTrack};
 
 /// Generous: the tests must pass on a loaded two-core machine; they assert outcomes, not timing.
 pub const TIMEOUT: Duration = Duration::from_secs(120);
@@ -161,4 +165,32 @@ pub fn json_summary(lines: &[String]) -> serde_json::Value {
         .find(|line| line.starts_with('{'))
         .unwrap_or_else(|| panic!("no JSON summary in {lines:?}"));
     serde_json::from_str(line).unwrap_or_else(|e| panic!("bad summary {line}: {e}"))
+}
+
+/// A UDP port on the loopback interface that nothing listens on now.
+pub fn free_udp_port() -> u16 {
+    let socket = UdpSocket::bind("127.0.0.1:0").expect("an ephemeral port");
+    socket.local_addr().expect("its address").port()
+}
+
+/// Joints that keep the camera where the arm's default pose puts it, its optical axis on the
+/// middle of the thrower's release region of airborne throws (x 6–7 m, y ±0.5 m, 1.2–2.0 m
+/// high): where an operator aims the camera before a series of throws.
+pub fn watch_pose() -> [f64; 7] {
+    let robot = SmartSixOnTrack::default();
+    let start = JointVector::from([0.0, 0.8, -0.5, 0.0, -0.3, 0.0, 0.0]);
+    let camera = robot.world_from_camera(&start).translation.vector;
+    let target = ClikTarget::CameraPositionAndAxis {
+        position_in_world: Point3::from(camera),
+        approach_in_world: Unit::new_normalize(Vector3::new(6.5, 0.0, 1.6) - camera),
+    };
+    let solution = robot
+        .clik(&target, &start, &ClikOptions::default())
+        .expect("the watch pose is reachable");
+    solution.q.into()
+}
+
+/// Joints as the world's `--initial-joints` takes them: comma-separated.
+pub fn joint_list(q: &[f64; 7]) -> String {
+    q.iter().map(f64::to_string).collect::<Vec<_>>().join(",")
 }
