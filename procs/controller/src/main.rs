@@ -249,6 +249,12 @@ impl Loop {
             };
             let reply_len = match event {
                 SessionEvent::Answered { reply_len } => reply_len,
+                SessionEvent::Restarted { reply_len } => {
+                    self.stats.drive_offs += 1;
+                    tracing::warn!("the C4G restarted its handshake (drive off); starting over");
+                    self.start_over()?;
+                    reply_len
+                }
                 SessionEvent::Cycle { measured, .. } => {
                     let command = self.compute(received_nanos, &measured, late);
                     if self.shutdown_overdue(received_nanos) {
@@ -378,10 +384,17 @@ impl Loop {
                 "the C4G stopped sending (drive off?); waiting for a new handshake"
             );
             self.session = C4gSession::new();
-            self.controller = Controller::new(self.config, self.robot.clone(), self.camera)?;
-            self.last_cycle_nanos = None;
+            self.start_over()?;
         }
         Ok(false)
+    }
+
+    /// Drops the motion planned so far: after a drive-off the arm stands braked where it
+    /// stopped, and the next cyclic exchange starts from there.
+    fn start_over(&mut self) -> anyhow::Result<()> {
+        self.controller = Controller::new(self.config, self.robot.clone(), self.camera)?;
+        self.last_cycle_nanos = None;
+        Ok(())
     }
 
     /// Called before each reply while shutting down: asks the C4G to leave open mode once the

@@ -50,6 +50,13 @@ pub enum SessionEvent {
         /// Bytes to send.
         reply_len: usize,
     },
+    /// An init packet during the cyclic exchange, already answered as [`Self::Answered`]: the
+    /// C4G has restarted its handshake after a drive-off, with the arm braked where it stood,
+    /// so every motion planned before is void.
+    Restarted {
+        /// Bytes to send.
+        reply_len: usize,
+    },
     /// A cyclic packet: compute the command and call [`C4gSession::reply`].
     Cycle {
         /// The joints the C4G measured.
@@ -175,6 +182,7 @@ impl C4gSession {
     }
 
     fn answer_init(&mut self, bytes: &[u8], out: &mut [u8]) -> Result<SessionEvent, SessionError> {
+        let restarted = matches!(self.state, SessionState::Cyclic | SessionState::Closed);
         let mut init = InitPacket::decode(bytes)?;
         let transmission = CellTransmission::from_init_packet(&init)?;
         if init.sample_time_ms <= 0 {
@@ -191,7 +199,11 @@ impl C4gSession {
         init.seq = reply_sequence(init.seq);
         let reply_len = init.encode_into(out)?;
         self.state = SessionState::SyncAfterInit(0);
-        Ok(SessionEvent::Answered { reply_len })
+        Ok(if restarted {
+            SessionEvent::Restarted { reply_len }
+        } else {
+            SessionEvent::Answered { reply_len }
+        })
     }
 
     fn receive_cyclic(&mut self, bytes: &[u8]) -> Result<SessionEvent, SessionError> {

@@ -301,3 +301,29 @@ fn a_client_restart_init_packet_restarts_the_handshake_and_bad_packets_are_error
     // A reply with nothing to answer.
     assert!(sut.reply(None, &mut out).is_err());
 }
+
+/// After a drive-off the C4G brakes the arm and starts its handshake again: the init packet
+/// that arrives during the cyclic exchange is answered, and reported as a restart so that the
+/// controller drops the motion it had planned.
+#[test]
+fn an_init_packet_during_the_cyclic_exchange_is_reported_as_a_restart() {
+    let mut peer = ScriptedC4g::new([0.2; AXES]);
+    let mut sut = C4gSession::new();
+    let mut out = vec![0u8; INIT_PACKET_LEN];
+    handshake(&mut sut, &mut peer, &mut out);
+    let packet = peer.cyclic_packet();
+    assert!(matches!(
+        sut.receive(&packet, &mut out),
+        Ok(SessionEvent::Cycle { .. })
+    ));
+    let (init, bytes) = peer.init_packet();
+    assert_eq!(
+        sut.receive(&bytes, &mut out).unwrap(),
+        SessionEvent::Restarted {
+            reply_len: INIT_PACKET_LEN
+        }
+    );
+    assert_eq!(sut.state(), SessionState::SyncAfterInit(0));
+    let echoed = InitPacket::decode(&out[..INIT_PACKET_LEN]).unwrap();
+    assert_eq!(echoed.seq, reply_sequence(init.seq));
+}

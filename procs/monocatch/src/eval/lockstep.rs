@@ -287,6 +287,12 @@ pub fn run_throw(
                 .context("the controller's C4G session")?
             {
                 SessionEvent::Answered { reply_len } => reply_len,
+                // As the controller process does: a drive-off voids the planned motion.
+                SessionEvent::Restarted { reply_len } => {
+                    controller = Controller::new(controller_config, robot.clone(), camera)
+                        .context("rebuilding the controller")?;
+                    reply_len
+                }
                 SessionEvent::Cycle { measured, .. } => {
                     let command = controller.step(
                         now,
