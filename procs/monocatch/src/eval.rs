@@ -6,6 +6,7 @@
 //! their number. A throw is caught only when the cell's gripper says so.
 
 pub mod lockstep;
+pub mod report;
 pub mod summary;
 
 use std::path::PathBuf;
@@ -50,6 +51,10 @@ pub struct EvalArgs {
     /// Also write every throw and the summary as JSON to this file.
     #[arg(long)]
     json: Option<PathBuf>,
+    /// Also write a report to this directory (created if missing): index.html with the catch
+    /// table and SVG plots of the paper's Fig. 11, 12, 14, 15 and 16.
+    #[arg(long)]
+    report: Option<PathBuf>,
 }
 
 /// A kind of throw on the command line.
@@ -113,6 +118,11 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     if args.no_outlier_rejection {
         config.estimator.paper.reliability.sigma_factor = f64::INFINITY;
     }
+    if let Some(dir) = &args.report {
+        // Before the campaign, which may take long, rather than after it.
+        report::create_dir(dir)?;
+        config.record_series = true;
+    }
     let jobs = args
         .jobs
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, usize::from))
@@ -134,7 +144,8 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     progress.finish_and_clear();
 
     let summary = Summary::of(&records);
-    print!("{}", summary.table(args.implementation.name()));
+    let table = summary.table(args.implementation.name());
+    print!("{table}");
     if let Some(path) = &args.json {
         let json = serde_json::json!({
             "implementation": args.implementation.name(),
@@ -144,6 +155,16 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         });
         std::fs::write(path, serde_json::to_string_pretty(&json)? + "\n")
             .with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    if let Some(dir) = &args.report {
+        let campaign = report::Campaign {
+            table: &table,
+            records: &records,
+            config: &config,
+            jobs,
+        };
+        report::write(dir, &campaign)?;
+        eprintln!("wrote {}", dir.join(report::INDEX).display());
     }
     Ok(())
 }

@@ -10,22 +10,23 @@
 //! only to grade the estimates afterwards.
 
 use std::collections::VecDeque;
+use std::time::Instant;
 
 use anyhow::Context;
 use controller::{C4gSession, Controller, ControllerConfig, SessionEvent};
 use detector::DetectorConfig;
 use detector::frames::FrameDetector;
 use estimator::stream::{ProcessConfig, Tracker};
-use estimator::trajectory::Implementation;
+use estimator::trajectory::{Implementation, TrajectoryEstimator};
 use grabber::render::{FrameRequest, Renderer, Scene, SceneSample};
 use grabber::sim::TruthRing;
-use nalgebra::{Point3, Unit, Vector3};
+use nalgebra::{Point3, Quaternion, Unit, UnitQuaternion, Vector3};
 use shared_types::c4g::INIT_PACKET_LEN;
 use shared_types::camera::CameraIntrinsics;
 use shared_types::kinematics::{ClikOptions, ClikTarget, JointVector, SmartSixOnTrack};
 use shared_types::messages::{
-    BallEstimate, CellEvent, Detection, FrameHeader, GripperAction, MotionClass, PixelFormat,
-    Stage, ThrowOutcome,
+    BallEstimate, BallPhase, CellEvent, CellTruth, Detection, FrameHeader, GripperAction,
+    MotionClass, PixelFormat, Stage, ThrowOutcome,
 };
 use world::cell::{Cell, CellConfig};
 use world::{Scenario, ThrowClass};
@@ -34,6 +35,10 @@ use world::{Scenario, ThrowClass};
 const CYCLE_NANOS: u64 = 2_000_000;
 /// The virtual clock's origin: any value works; a large one keeps stamps positive.
 const START_NANOS: u64 = 1_000_000_000;
+/// C4G cycles between two samples of a throw's paths: 10 ms resolves a bounce to a few cm.
+const SERIES_EVERY_CYCLES: u64 = 5;
+/// Time step of the predicted path of [`ThrowSeries`] (s).
+const PREDICTION_STEP_S: f64 = 0.005;
 
 /// How the pipeline is modelled around the libraries.
 #[derive(Debug, Clone)]
@@ -58,6 +63,8 @@ pub struct LockstepConfig {
     pub settle_nanos: u64,
     /// How long the run goes on after the gripper's judgement (ns): follow-through and rest.
     pub after_outcome_nanos: u64,
+    /// Whether each record carries its [`ThrowSeries`] (for a report): some 50 kB a throw.
+    pub record_series: bool,
 }
 
 impl LockstepConfig {
@@ -75,6 +82,7 @@ impl LockstepConfig {
             estimation_latency_nanos: 1_000_000,
             settle_nanos: 400_000_000,
             after_outcome_nanos: 600_000_000,
+            record_series: false,
         }
     }
 }
@@ -124,6 +132,84 @@ pub struct ThrowRecord {
     pub estimates: Vec<EstimateGrade>,
     /// Every time the C4G left open mode (a safety stop): seconds after release, and why.
     pub drive_offs: Vec<(f64, String)>,
+    /// The throw's paths and detection times, when [`LockstepConfig::record_series`] asks for
+    /// them. Not serialised: its wall-clock times differ from run to run, and the JSON stays the
+    /// same for the same campaign.
+    #[serde(skip)]
+    pub series: Option<ThrowSeries>,
+}
+
+/// A point of a path at a time after the release.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TimedPoint {
+    /// Seconds after the release.
+    pub time_s: f64,
+    /// World frame (m).
+    pub position_in_world_m: [f64; 3],
+}
+
+/// One estimate's catch point as the controller received it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CatchPointSample {
+    /// When the controller received it (s after release).
+    pub received_s: f64,
+    /// The estimated catch time (s after release).
+    pub catch_time_s: f64,
+    /// The catch point, world frame (m).
+    pub catch_point_in_world_m: [f64; 3],
+    /// Measurements the estimate rests on.
+    pub measurements_used: u32,
+    /// Whether it was final.
+    pub is_final: bool,
+}
+
+/// One frame's detection with the ball in the scene.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DetectionTiming {
+    /// From the camera to the ball's centre at the middle of the exposure (m, ground truth).
+    pub distance_m: f64,
+    /// Wall time of the detector's call on the frame (s): measured here, around the library.
+    pub detect_wall_s: f64,
+    /// Whether the whole frame was searched (no track, or the window lost the ball).
+    pub full_frame: bool,
+    /// Whether a ball was found.
+    pub found: bool,
+}
+
+/// What a report draws of one throw, beyond its record.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ThrowSeries {
+    /// When the cell judged the throw (s after release), if it did.
+    pub judged_s: Option<f64>,
+    /// The ball's radius (m).
+    pub ball_radius_m: f64,
+    /// The true ball centre, from the release to the judgement.
+    pub ball_in_world: Vec<TimedPoint>,
+    /// The true grasp centre (between the fingers), from the release to the end of the run.
+    pub grasp_centre_in_world: Vec<TimedPoint>,
+    /// The true camera origin, over the same times.
+    pub camera_in_world: Vec<TimedPoint>,
+    /// The camera origin the controller aimed for in each cycle (its desired position `p_c,d`);
+    /// the controller exposes no more of its plan.
+    pub planned_camera_in_world: Vec<TimedPoint>,
+    /// Every estimate's catch point, in the order received.
+    pub catch_points: Vec<CatchPointSample>,
+    /// The ball the estimator predicts at its first final estimate (in its last state when
+    /// none was final), from its `t₀` to the last true ball sample.
+    pub predicted_ball_in_world: Vec<TimedPoint>,
+    /// Every frame exposed from the release to the judgement with the ball in front of the
+    /// camera.
+    pub detections: Vec<DetectionTiming>,
+}
+
+impl ThrowSeries {
+    /// The catch point of the first final estimate, or of the last estimate when none was final.
+    pub fn final_catch_point(&self) -> Option<&CatchPointSample> {
+        self.catch_points
+            .iter()
+            .find(|c| c.is_final)
+            .or(self.catch_points.last())
+    }
 }
 
 /// The name of a throw class, as in the records.
@@ -178,11 +264,13 @@ pub fn run_throw(
         ..CellConfig::default()
     };
     let ready_joints = watch_pose(&robot, scenario, class, &cell_config.arm.initial_joints)?;
+    let grasp_offset_m = cell_config.gripper.grasp_offset_m;
     cell_config.arm.initial_joints = ready_joints;
     let mut controller_config = config.controller;
     controller_config.ready_joints = Some(ready_joints.into());
     let mut cell = Cell::new(scenario.clone(), cell_config).context("building the cell")?;
     let release_nanos = START_NANOS + config.settle_nanos;
+    let since_release_s = |nanos: u64| (nanos as i128 - release_nanos as i128) as f64 * 1e-9;
     cell.begin_throw(index, release_nanos)
         .with_context(|| format!("throw {index}"))?;
     let (throw, _) = cell.current_throw().context("the throw just begun")?;
@@ -240,7 +328,11 @@ pub fn run_throw(
         frames_in_view: 0,
         estimates: Vec::new(),
         drive_offs: Vec::new(),
+        series: None,
     };
+    let mut series = config.record_series.then(ThrowSeries::default);
+    // The estimator as it was at its first final estimate, whose path the report draws.
+    let mut at_final: Option<Box<dyn TrajectoryEstimator>> = None;
 
     loop {
         let frame_ready = next_frame_start + exposure_nanos + readout_nanos;
@@ -300,6 +392,19 @@ pub fn run_throw(
                         latest_estimate.as_ref(),
                         latest_detection.as_ref(),
                     );
+                    if let Some(series) = series.as_mut()
+                        && now >= release_nanos
+                        && cycle_count.is_multiple_of(SERIES_EVERY_CYCLES)
+                    {
+                        record_paths(
+                            series,
+                            cell.truth(),
+                            since_release_s(now),
+                            grasp_offset_m,
+                            command.desired_camera_position,
+                            judged.is_none(),
+                        );
+                    }
                     if command.gripper != gripper {
                         gripper = command.gripper;
                         cell.command_gripper(gripper, now)
@@ -363,9 +468,11 @@ pub fn run_throw(
                 trace,
                 ..Detection::default()
             };
+            let detect_started = Instant::now();
             detector
                 .detect(&header, &pixels, &mut detection)
                 .context("detecting")?;
+            let detect_wall_s = detect_started.elapsed().as_secs_f64();
             let due = now + config.detection_latency_nanos;
             detection.processing_nanos = config.detection_latency_nanos;
             detection.trace.mark_emitted(Stage::Detector, due);
@@ -376,6 +483,25 @@ pub fn run_throw(
                     .get(window.len() / 2)
                     .is_some_and(|s| fully_in_view(&camera, s));
                 record.frames_in_view += u32::from(seen);
+            }
+            // Also the frame whose exposure the release falls in: the first full-frame
+            // detection is often made on it. The distance is the ball's from the middle of the
+            // exposure on, where there is a ball.
+            if let Some(series) = series.as_mut()
+                && request.exposure_end_nanos >= release_nanos
+                && judged.is_none()
+                && let Some(distance_m) = window
+                    .iter()
+                    .skip(window.len() / 2)
+                    .find_map(ball_distance_m)
+            {
+                series.detections.push(DetectionTiming {
+                    distance_m,
+                    detect_wall_s,
+                    full_frame: detection.search_kind
+                        == shared_types::messages::SearchKind::FullFrame as u32,
+                    found: detection.circle_count > 0,
+                });
             }
             detections_in_flight.push_back((due, detection));
         }
@@ -388,6 +514,9 @@ pub fn run_throw(
             if let Ok(output) = tracker.detection(&detection, due)
                 && let Some(mut estimate) = output.estimate
             {
+                if series.is_some() && at_final.is_none() && estimate.is_final() {
+                    at_final = Some(tracker.estimator().clone_box());
+                }
                 let at = due + config.estimation_latency_nanos;
                 estimate.trace.mark_received(Stage::Estimator, due);
                 estimate.trace.mark_emitted(Stage::Estimator, at);
@@ -400,9 +529,29 @@ pub fn run_throw(
             estimates_in_flight.pop_front();
             latest_estimate = Some(estimate);
             grade(&mut record, &estimate, due, release_nanos, &trajectory);
+            if let Some(series) = series.as_mut()
+                && estimate.has_catch_point()
+            {
+                series.catch_points.push(CatchPointSample {
+                    received_s: since_release_s(due),
+                    catch_time_s: since_release_s(estimate.catch_time_nanos),
+                    catch_point_in_world_m: estimate.catch_point_in_world_m,
+                    measurements_used: estimate.measurements_used,
+                    is_final: estimate.is_final(),
+                });
+            }
         }
     }
 
+    if let Some(mut series) = series {
+        series.judged_s = judged.map(|event| since_release_s(event.stamp_nanos));
+        if let Some(t0_nanos) = latest_estimate.map(|e| e.t0_nanos) {
+            let estimator = at_final.as_deref().unwrap_or(tracker.estimator());
+            series.predicted_ball_in_world =
+                predicted_path(estimator, since_release_s(t0_nanos), &series.ball_in_world);
+        }
+        record.series = Some(series);
+    }
     if let Some(event) = judged {
         record.outcome = outcome_name(ThrowOutcome::try_from(event.outcome)?);
         if matches!(
@@ -468,6 +617,75 @@ fn watch_pose(
         .clik(&target, default_joints, &ClikOptions::default())
         .map_err(|e| anyhow::anyhow!("no ready pose watching {watch:?}: {e}"))?;
     Ok(solution.q)
+}
+
+/// Adds one C4G cycle's truth at `time_s` after release, and the camera position the
+/// controller aimed for, to the paths of `series`; the ball only while `ball_in_flight` (after
+/// the judgement it is the gripper's).
+fn record_paths(
+    series: &mut ThrowSeries,
+    truth: &CellTruth,
+    time_s: f64,
+    grasp_offset_m: f64,
+    planned_camera_in_world: Vector3<f64>,
+    ball_in_flight: bool,
+) {
+    let at = |position: Vector3<f64>| TimedPoint {
+        time_s,
+        position_in_world_m: position.into(),
+    };
+    let [x, y, z, w] = truth.world_from_camera_rotation_xyzw;
+    let rotation = UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z));
+    let camera = Vector3::from(truth.camera_position_in_world_m);
+    // The grasp centre lies on the optical axis (camera z), where the cell's gripper puts it.
+    let grasp_centre = camera + rotation * Vector3::new(0.0, 0.0, grasp_offset_m);
+    series.ball_radius_m = truth.ball_radius_m;
+    series.camera_in_world.push(at(camera));
+    series.grasp_centre_in_world.push(at(grasp_centre));
+    series
+        .planned_camera_in_world
+        .push(at(planned_camera_in_world));
+    if ball_in_flight && truth.ball_phase != BallPhase::Absent as u32 {
+        series
+            .ball_in_world
+            .push(at(Vector3::from(truth.ball_position_in_world_m)));
+    }
+}
+
+/// The ball `estimator` predicts, every [`PREDICTION_STEP_S`] from its `t₀` (`t0_s` after
+/// release) to the last of `truth`; empty without an estimate.
+fn predicted_path(
+    estimator: &dyn TrajectoryEstimator,
+    t0_s: f64,
+    truth: &[TimedPoint],
+) -> Vec<TimedPoint> {
+    let Some(span_s) = truth
+        .last()
+        .map(|p| p.time_s - t0_s)
+        .filter(|span_s| *span_s > 0.0)
+    else {
+        return Vec::new();
+    };
+    let steps = (span_s / PREDICTION_STEP_S).ceil() as usize;
+    (0..=steps)
+        .map_while(|k| {
+            let since_t0_s = (k as f64 * PREDICTION_STEP_S).min(span_s);
+            let prediction = estimator.predict(since_t0_s).ok()?;
+            Some(TimedPoint {
+                time_s: t0_s + since_t0_s,
+                position_in_world_m: prediction.position_in_world.coords.into(),
+            })
+        })
+        .collect()
+}
+
+/// From the camera to the ball of a sample (m), if the ball is in front of it.
+fn ball_distance_m(sample: &SceneSample) -> Option<f64> {
+    let ball = sample.ball?;
+    let in_camera = sample
+        .world_from_camera
+        .inverse_transform_point(&Point3::from(ball.centre_in_world));
+    (in_camera.z > 0.0).then(|| in_camera.coords.norm())
 }
 
 /// Whether the whole ball of a sample is in the image, in front of the camera.
@@ -540,16 +758,51 @@ mod tests {
     fn a_lockstep_throw_is_seen_judged_by_the_cell_and_reproducible_bit_for_bit() {
         let scenario = Scenario::default();
         let index = first_of(&scenario, ThrowClass::Flying);
-        let config = LockstepConfig::new(Implementation::Paper);
+        let mut config = LockstepConfig::new(Implementation::Paper);
         let first = run_throw(&scenario, index, &config).expect("a throw");
         // The camera saw the ball after its release, and the cell judged the throw.
         assert!(first.frames_with_ball > 0, "{first:?}");
         assert_ne!(first.outcome, outcome_name(ThrowOutcome::Released));
         assert_eq!(first.class, "flying");
+        assert!(first.series.is_none());
+        // Recording the series for a report changes nothing of the throw.
+        config.record_series = true;
         let again = run_throw(&scenario, index, &config).expect("the same throw");
         assert_eq!(
             serde_json::to_string(&first).expect("json"),
             serde_json::to_string(&again).expect("json")
+        );
+
+        let series = again.series.expect("recorded");
+        let judged_s = series.judged_s.expect("the cell judged the throw");
+        assert!(series.ball_in_world.iter().all(|p| p.time_s <= judged_s));
+        assert!(series.grasp_centre_in_world.len() > series.ball_in_world.len());
+        assert!(series.detections.len() as u32 <= first.frames + 1);
+        assert!(series.detections.iter().any(|d| d.found && !d.full_frame));
+        // Every graded estimate had a catch point.
+        assert!(series.catch_points.len() >= first.estimates.len());
+        // The final estimate's path against the thrower's own trajectory of the ball.
+        let trajectory = world::ThrowGenerator::new(scenario.clone())
+            .expect("the scenario")
+            .throw(index)
+            .expect("the throw")
+            .trajectory;
+        let final_point = series.final_catch_point().expect("an estimate");
+        let predicted = series
+            .predicted_ball_in_world
+            .iter()
+            .min_by(|a, b| {
+                (a.time_s - final_point.catch_time_s)
+                    .abs()
+                    .total_cmp(&(b.time_s - final_point.catch_time_s).abs())
+            })
+            .expect("a predicted path");
+        let truth = trajectory.sample(predicted.time_s).expect("the true ball");
+        let error_m =
+            (Vector3::from(predicted.position_in_world_m) - truth.position_in_world).norm();
+        assert!(
+            error_m < 0.1,
+            "predicted {error_m} m from the truth at the catch"
         );
     }
 }

@@ -228,6 +228,7 @@ mod tests {
             frames_in_view: 100,
             estimates: Vec::new(),
             drive_offs: Vec::new(),
+            series: None,
         }
     }
 
