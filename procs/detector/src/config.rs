@@ -43,8 +43,13 @@ pub struct DetectorConfig {
     /// Two candidates closer than this many times the larger radius are one circle; only
     /// the better is kept (non-maximum suppression). Default 1.
     pub nms_radius_factor: f64,
-    /// Halvings of the image for the first detection (IV-C): 0 searches the full image, L
-    /// searches every 2^L-th row and column and confirms at full resolution. Default 1.
+    /// Halvings of the image for the first detection (IV-C): 0 searches the full image; L
+    /// searches each radius on every 2^l-th row and column, for the largest l ≤ L (at least 1)
+    /// that keeps its circle at least 8 px (radii below 32 on the half image, 32–63 on the
+    /// quarter image, …), and confirms at full resolution. Default 2: the cost of a search
+    /// grows with the radius, and a large ball loses nothing at a quarter of the resolution
+    /// (at 4–6 px on the quarter image, the cell's balls of 16–31 px were found 1–7 points
+    /// less often).
     pub pyramid_levels: u32,
     /// The tracking window (IV-C).
     pub window: WindowConfig,
@@ -67,7 +72,7 @@ impl Default for DetectorConfig {
             max_candidates: 3,
             coarse_candidates: 8,
             nms_radius_factor: 1.0,
-            pyramid_levels: 1,
+            pyramid_levels: 2,
             window: WindowConfig::default(),
             subpixel: SubpixelConfig::default(),
             evaluation: None,
@@ -198,8 +203,10 @@ pub enum ConfigError {
         /// The value given.
         value: f64,
     },
-    /// The pyramid is so deep that r⁻ shrinks below 3 px on the smallest image.
-    #[error("{levels} pyramid levels shrink r⁻ = {radius_min} px below 3 px")]
+    /// The pyramid is deeper than 7 levels, or r⁻ shrinks below 3 px on its first level.
+    #[error(
+        "{levels} pyramid levels with r⁻ = {radius_min} px: need at most 7 levels and r⁻ ≥ 6 px"
+    )]
     PyramidTooDeep {
         /// Levels given.
         levels: u32,
@@ -288,9 +295,7 @@ impl DetectorConfig {
                 return Err(ConfigError::Factor { name, value });
             }
         }
-        if self.pyramid_levels > 0
-            && (self.pyramid_levels >= 8 || self.radius_min_px >> self.pyramid_levels < 3)
-        {
+        if self.pyramid_levels > 0 && (self.pyramid_levels >= 8 || self.radius_min_px >> 1 < 3) {
             return Err(ConfigError::PyramidTooDeep {
                 levels: self.pyramid_levels,
                 radius_min: self.radius_min_px,
@@ -343,7 +348,7 @@ mod tests {
             Err(ConfigError::RadiusRange { .. })
         ));
         let bad = DetectorConfig {
-            pyramid_levels: 2,
+            radius_min_px: 5,
             ..DetectorConfig::default()
         };
         assert!(matches!(

@@ -185,10 +185,11 @@ impl Detector {
             .evaluation
             .unwrap_or_else(Evaluation::fastest_available)
             .checked()?;
-        let step = 1usize << config.pyramid_levels;
-        let small_len = max_width.div_ceil(step) * max_height.div_ceil(step);
+        // The first level's subsampled image is the largest.
+        let small_len = max_width.div_ceil(2) * max_height.div_ceil(2);
+        let levels = config.pyramid_levels.max(1) as usize;
         let confirmed_len =
-            (CONFIRMED_PER_COARSE * config.coarse_candidates).max(config.max_candidates);
+            (CONFIRMED_PER_COARSE * config.coarse_candidates * levels).max(config.max_candidates);
         Ok(Self {
             evaluation,
             max_width,
@@ -385,13 +386,8 @@ impl Detector {
         let Some(lost) = self.lost_radius_px else {
             return (lo, hi);
         };
-        let step = 1usize << self.config.pyramid_levels;
-        // The pyramid needs 3 px circles on its smallest level.
-        let floor = if self.config.pyramid_levels > 0 {
-            3 * step
-        } else {
-            1
-        };
+        // The pyramid's first level needs 3 px circles.
+        let floor = if self.config.pyramid_levels > 0 { 6 } else { 1 };
         let lost_lo = ((lost * 0.67).floor() as usize).max(floor);
         let lost_hi = ((lost * 1.33).ceil() as usize).min(self.searcher.radius_max());
         (lo.min(lost_lo), hi.max(lost_hi))
@@ -418,16 +414,39 @@ impl Detector {
             );
             self.keep_distinct_peaks();
         } else {
-            self.search_pyramid(image, levels, r_lo, r_hi);
+            // Each band of radii on the coarsest level where its circles keep 8 px.
+            for level in 1..=levels {
+                let band_lo = if level == 1 {
+                    r_lo
+                } else {
+                    r_lo.max(8usize << level)
+                };
+                let band_hi = if level == levels {
+                    r_hi
+                } else {
+                    r_hi.min((8usize << (level + 1)) - 1)
+                };
+                if band_lo <= band_hi {
+                    self.search_pyramid(image, level, band_lo, band_hi);
+                }
+            }
+            // Confirmations come in coarse order; the full-resolution response decides.
+            self.confirmed.sort_unstable_by(|a, b| {
+                b.rank
+                    .total_cmp(&a.rank)
+                    .then(a.y.cmp(&b.y))
+                    .then(a.x.cmp(&b.x))
+            });
         }
         self.finish();
         self.emit(image);
     }
 
     /// IV-C: search every 2^L-th row and column for radii r/2^L, then confirm each coarse
-    /// candidate at full resolution within 2^L pixels and radii of its scaled-up circle.
-    fn search_pyramid(&mut self, image: &GreyImage<'_>, levels: u32, r_lo: usize, r_hi: usize) {
-        let step = 1usize << levels;
+    /// candidate at full resolution within 2^L pixels and radii of its scaled-up circle, into
+    /// `confirmed`.
+    fn search_pyramid(&mut self, image: &GreyImage<'_>, level: u32, r_lo: usize, r_hi: usize) {
+        let step = 1usize << level;
         let (sw, sh) = subsample(image, step, &mut self.small);
         let small = match GreyImage::new(&self.small[..sw * sh], sw, sh, sw) {
             Ok(small) => small,
@@ -489,13 +508,6 @@ impl Detector {
                 .min(room);
             self.confirmed.extend_from_slice(&self.searcher.peaks[..n]);
         }
-        // Confirmations come in coarse order; the full-resolution response decides.
-        self.confirmed.sort_unstable_by(|a, b| {
-            b.rank
-                .total_cmp(&a.rank)
-                .then(a.y.cmp(&b.y))
-                .then(a.x.cmp(&b.x))
-        });
     }
 
     fn search_window(

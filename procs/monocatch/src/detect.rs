@@ -74,16 +74,16 @@ pub fn parse_radius_range(text: &str) -> Result<RadiusRange, RadiusRangeError> {
     })
 }
 
-/// The detector configuration for `radius`: the paper's values, with as many pyramid levels
-/// (up to the default) as keep the smallest radius at 3 px or more on the subsampled image.
+/// The detector configuration for `radius`: the paper's values, without the pyramid when the
+/// smallest radius would shrink below 3 px on its first, half-resolution level.
 fn config_for(radius: Option<RadiusRange>) -> DetectorConfig {
     let mut config = DetectorConfig::default();
     if let Some(range) = radius {
         config.radius_min_px = range.min_px;
         config.radius_max_px = range.max_px;
         config.track_radius_max_px = config.track_radius_max_px.max(range.max_px);
-        while config.pyramid_levels > 0 && range.min_px >> config.pyramid_levels < 3 {
-            config.pyramid_levels -= 1;
+        if range.min_px >> 1 < 3 {
+            config.pyramid_levels = 0;
         }
     }
     config
