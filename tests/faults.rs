@@ -12,16 +12,17 @@
 //! most the record in flight is `procs/recorder/tests/record_replay.rs`'s to show.
 
 use std::collections::BTreeMap;
-use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::sync::mpsc::{Receiver, channel};
+use std::sync::mpsc::Receiver;
 use std::time::{Duration, Instant};
 
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 
-use monocatch_e2e::{TIMEOUT, binary, free_udp_port, joint_list, unique_domain, watch_pose};
+use monocatch_e2e::{
+    TIMEOUT, binary, forward_lines, free_udp_port, joint_list, unique_domain, watch_pose,
+};
 use shared_types::bus::{Bus, FrameSubscriber, Subscriber};
 use shared_types::clock::monotonic_nanos;
 use shared_types::messages::{
@@ -164,16 +165,7 @@ impl Supervisor {
             .stderr(Stdio::piped())
             .spawn()
             .expect("start the supervisor");
-        let stderr = child.stderr.take().expect("piped");
-        let (sender, log) = channel();
-        std::thread::spawn(move || {
-            for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-                eprintln!("| {line}");
-                if sender.send(line).is_err() {
-                    break;
-                }
-            }
-        });
+        let log = forward_lines(child.stderr.take().expect("piped"), true);
         Self {
             child,
             log,

@@ -2,16 +2,15 @@
 //! restarted and frames flow again; SIGTERM stops the grabber cleanly and leaves no child; a
 //! supervisor killed with SIGKILL takes its children with it; a bad launch file starts nothing.
 
-use std::io::{BufRead, BufReader};
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
-use std::sync::mpsc::{Receiver, channel};
+use std::sync::mpsc::Receiver;
 use std::time::{Duration, Instant};
 
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 
-use monocatch_e2e::{TIMEOUT, binary as workspace_binary, unique_domain};
+use monocatch_e2e::{TIMEOUT, binary as workspace_binary, forward_lines, unique_domain};
 
 /// A launch file in a directory of its own; removed when dropped.
 struct LaunchFile {
@@ -69,16 +68,7 @@ impl Running {
             .stderr(Stdio::piped())
             .spawn()
             .expect("start the supervisor");
-        let stderr = child.stderr.take().expect("piped");
-        let (sender, log) = channel();
-        std::thread::spawn(move || {
-            for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-                eprintln!("| {line}");
-                if sender.send(line).is_err() {
-                    break;
-                }
-            }
-        });
+        let log = forward_lines(child.stderr.take().expect("piped"), true);
         Self {
             child,
             log,

@@ -2,10 +2,10 @@
 //! of their own (so tests run side by side without sharing services), read their output, and
 //! never leave one running.
 
-use std::io::{BufRead, BufReader};
+use std::io::{BufRead, BufReader, Read};
 use std::net::UdpSocket;
 use std::path::PathBuf;
-use std::process::{Child, ChildStdout, Command, ExitStatus, Stdio};
+use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::OnceLock;
 use std::sync::mpsc::{Receiver, channel};
 use std::time::{Duration, Instant};
@@ -76,7 +76,7 @@ impl Process {
         let stdout = child.stdout.take().expect("stdout is piped");
         Self {
             child,
-            lines: Some(forward_lines(stdout)),
+            lines: Some(forward_lines(stdout, false)),
             name: name.to_owned(),
         }
     }
@@ -145,10 +145,16 @@ impl Drop for Process {
     }
 }
 
-fn forward_lines(stdout: ChildStdout) -> Receiver<String> {
+/// The lines of a child's output stream as they come, read on a thread of their own so the
+/// child never blocks on a full pipe; with `echo`, each is also printed to the test's stderr
+/// behind `| `.
+pub fn forward_lines<R: Read + Send + 'static>(stream: R, echo: bool) -> Receiver<String> {
     let (sender, receiver) = channel();
     std::thread::spawn(move || {
-        for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+        for line in BufReader::new(stream).lines().map_while(Result::ok) {
+            if echo {
+                eprintln!("| {line}");
+            }
             if sender.send(line).is_err() {
                 break;
             }
