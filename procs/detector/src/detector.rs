@@ -427,16 +427,16 @@ impl Detector {
                     r_hi.min((8usize << (level + 1)) - 1)
                 };
                 if band_lo <= band_hi {
-                    self.search_pyramid(image, level, band_lo, band_hi);
+                    let c = &self.config;
+                    let coarse = Thresholds {
+                        alpha_min: c.alpha_min_coarse,
+                        response_min: c.response_min_coarse,
+                    };
+                    let fine = c.full_resolution_thresholds();
+                    self.search_pyramid(image, level, band_lo, band_hi, coarse, fine);
                 }
             }
-            // Confirmations come in coarse order; the full-resolution response decides.
-            self.confirmed.sort_unstable_by(|a, b| {
-                b.rank
-                    .total_cmp(&a.rank)
-                    .then(a.y.cmp(&b.y))
-                    .then(a.x.cmp(&b.x))
-            });
+            self.sort_confirmed();
         }
         self.finish();
         self.emit(image);
@@ -445,7 +445,15 @@ impl Detector {
     /// IV-C: search every 2^L-th row and column for radii r/2^L, then confirm each coarse
     /// candidate at full resolution within 2^L pixels and radii of its scaled-up circle, into
     /// `confirmed`.
-    fn search_pyramid(&mut self, image: &GreyImage<'_>, level: u32, r_lo: usize, r_hi: usize) {
+    fn search_pyramid(
+        &mut self,
+        image: &GreyImage<'_>,
+        level: u32,
+        r_lo: usize,
+        r_hi: usize,
+        coarse: Thresholds,
+        fine: Thresholds,
+    ) {
         let step = 1usize << level;
         let (sw, sh) = subsample(image, step, &mut self.small);
         let small = match GreyImage::new(&self.small[..sw * sh], sw, sh, sw) {
@@ -461,17 +469,8 @@ impl Detector {
         };
         let (c_lo, c_hi) = ((r_lo / step).max(1), r_hi.div_ceil(step));
         let c = &self.config;
-        self.searcher.search(
-            self.evaluation,
-            &small,
-            whole,
-            c_lo,
-            c_hi,
-            Thresholds {
-                alpha_min: c.alpha_min_coarse,
-                response_min: c.response_min_coarse,
-            },
-        );
+        self.searcher
+            .search(self.evaluation, &small, whole, c_lo, c_hi, coarse);
         self.coarse.clear();
         suppress_non_maxima(
             &self.searcher.peaks,
@@ -489,14 +488,8 @@ impl Detector {
             // Centres within ±step of the scaled-up centre, with room for radius `hi`.
             let half = (step + hi) as i64;
             let region = clip_square((p.x * step) as i64, (p.y * step) as i64, half, image);
-            self.searcher.search(
-                self.evaluation,
-                image,
-                region,
-                lo,
-                hi,
-                self.config.full_resolution_thresholds(),
-            );
+            self.searcher
+                .search(self.evaluation, image, region, lo, hi, fine);
             // Clutter beside the ball can outscore it in the region; the verification of
             // the sub-pixel step later tells them apart.
             let room = self.confirmed.capacity() - self.confirmed.len();
@@ -522,17 +515,41 @@ impl Detector {
         let (cx, cy) = (window.x_px.round() as i64, window.y_px.round() as i64);
         let region = clip_square(cx, cy, half, image);
         self.searched = region;
-        self.searcher.search(
-            self.evaluation,
-            image,
-            region,
-            window.radius_min_px,
-            window.radius_max_px,
-            thresholds,
-        );
-        self.keep_distinct_peaks();
+        let (lo, hi) = (window.radius_min_px, window.radius_max_px);
+        // A ball close to the camera fills a large window: searched like the full frame,
+        // on the coarsest level that keeps its smallest circle 8 px, then confirmed.
+        let level = (1..=self.config.pyramid_levels)
+            .rev()
+            .find(|&l| lo >> l >= 8)
+            .filter(|_| region.width.min(region.height) > 2 * lo);
+        match level {
+            Some(level) => {
+                let view = image.crop(region);
+                self.search_pyramid(&view, level, lo, hi, thresholds, thresholds);
+                for p in &mut self.confirmed {
+                    p.x += region.x0;
+                    p.y += region.y0;
+                }
+                self.sort_confirmed();
+            }
+            None => {
+                self.searcher
+                    .search(self.evaluation, image, region, lo, hi, thresholds);
+                self.keep_distinct_peaks();
+            }
+        }
         self.finish();
         self.emit(image);
+    }
+
+    /// Confirmations come in coarse order; the full-resolution response decides.
+    fn sort_confirmed(&mut self) {
+        self.confirmed.sort_unstable_by(|a, b| {
+            b.rank
+                .total_cmp(&a.rank)
+                .then(a.y.cmp(&b.y))
+                .then(a.x.cmp(&b.x))
+        });
     }
 
     /// The searcher's best peaks that are distinct circles, into `confirmed`: suppressing

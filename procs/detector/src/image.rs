@@ -2,6 +2,8 @@
 
 use thiserror::Error;
 
+use crate::sobel::Region;
+
 /// An 8-bit grey image borrowed from its owner: `height` rows of `width` pixels, each row
 /// starting `stride` bytes after the previous one. Pixel `(x, y)` is `pixels[y·stride + x]`;
 /// `(0, 0)` is the centre of the top-left pixel, x to the right, y down.
@@ -98,6 +100,18 @@ impl<'a> GreyImage<'a> {
         self.stride
     }
 
+    /// The pixels of `region`, which must lie inside the image, as an image of their own
+    /// (no copy: the same rows, with the same pitch).
+    pub(crate) fn crop(&self, region: Region) -> GreyImage<'a> {
+        let start = region.y0 * self.stride + region.x0;
+        GreyImage {
+            pixels: &self.pixels[start..],
+            width: region.width,
+            height: region.height,
+            stride: self.stride,
+        }
+    }
+
     /// Row `y` (its `width` pixels). `y` must be below the height.
     pub(crate) fn row(&self, y: usize) -> &'a [u8] {
         &self.pixels[y * self.stride..y * self.stride + self.width]
@@ -150,6 +164,24 @@ pub(crate) fn subsample(image: &GreyImage<'_>, step: usize, out: &mut [u8]) -> (
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_crop_sees_the_pixels_of_its_region_with_the_images_pitch() {
+        let (w, h, stride) = (7usize, 5usize, 9usize);
+        let pixels: Vec<u8> = (0..h * stride).map(|i| i as u8).collect();
+        let image = GreyImage::new(&pixels, w, h, stride).unwrap();
+        let region = Region {
+            x0: 2,
+            y0: 1,
+            width: 4,
+            height: 3,
+        };
+        let sut = image.crop(region);
+        assert_eq!((sut.width(), sut.height(), sut.stride()), (4, 3, stride));
+        for y in 0..3 {
+            assert_eq!(sut.row(y), &image.row(y + 1)[2..6]);
+        }
+    }
 
     #[test]
     fn buffer_shorter_than_last_row_is_refused() {
