@@ -21,7 +21,8 @@ use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 
 use monocatch_e2e::{
-    TIMEOUT, binary, forward_lines, free_udp_port, joint_list, unique_domain, watch_pose,
+    TIMEOUT, binary, forward_lines, free_udp_port, joint_list, unique_domain, wait_for_exit,
+    watch_pose,
 };
 use shared_types::bus::{Bus, FrameSubscriber, Subscriber};
 use shared_types::clock::monotonic_nanos;
@@ -218,14 +219,7 @@ impl Supervisor {
     /// its whole log.
     fn stop(mut self) -> (bool, Vec<String>) {
         signal(self.child.id(), Signal::SIGTERM);
-        let deadline = Instant::now() + TIMEOUT;
-        let status = loop {
-            if let Some(status) = self.child.try_wait().expect("try_wait") {
-                break status;
-            }
-            assert!(Instant::now() < deadline, "the supervisor did not stop");
-            std::thread::sleep(Duration::from_millis(50));
-        };
+        let status = wait_for_exit(&mut self.child, "the supervisor");
         // The log ends when the supervisor and every child holding its stderr are gone.
         while let Ok(line) = self.log.recv_timeout(TIMEOUT) {
             self.seen.push(line);

@@ -10,7 +10,9 @@ use std::time::{Duration, Instant};
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 
-use monocatch_e2e::{TIMEOUT, binary as workspace_binary, forward_lines, unique_domain};
+use monocatch_e2e::{
+    TIMEOUT, binary as workspace_binary, forward_lines, unique_domain, wait_for_exit,
+};
 
 /// A launch file in a directory of its own; removed when dropped.
 struct LaunchFile {
@@ -99,14 +101,7 @@ impl Running {
 
     /// Waits for the supervisor to exit; returns whether it succeeded and its whole log.
     fn wait(mut self) -> (bool, Vec<String>) {
-        let deadline = Instant::now() + TIMEOUT;
-        let status = loop {
-            if let Some(status) = self.child.try_wait().expect("try_wait") {
-                break status;
-            }
-            assert!(Instant::now() < deadline, "the supervisor did not exit");
-            std::thread::sleep(Duration::from_millis(50));
-        };
+        let status = wait_for_exit(&mut self.child, "the supervisor");
         // The log ends when the supervisor and every child holding its stderr are gone.
         while let Ok(line) = self.log.recv_timeout(TIMEOUT) {
             self.seen.push(line);

@@ -104,18 +104,7 @@ impl Process {
     /// Waits for the process to exit (panics after [`TIMEOUT`]) and returns its status and the
     /// output lines not read yet.
     pub fn wait(mut self) -> (ExitStatus, Vec<String>) {
-        let deadline = Instant::now() + TIMEOUT;
-        let status = loop {
-            if let Some(status) = self.child.try_wait().expect("try_wait") {
-                break status;
-            }
-            assert!(
-                Instant::now() < deadline,
-                "{} did not exit within {TIMEOUT:?}",
-                self.name
-            );
-            std::thread::sleep(Duration::from_millis(20));
-        };
+        let status = wait_for_exit(&mut self.child, &self.name);
         let rest = self
             .lines
             .take()
@@ -142,6 +131,22 @@ impl Drop for Process {
             let _ = self.child.kill();
             let _ = self.child.wait();
         }
+    }
+}
+
+/// Waits for `child` to exit and returns its status; panics, naming it `what`, after
+/// [`TIMEOUT`].
+pub fn wait_for_exit(child: &mut Child, what: &str) -> ExitStatus {
+    let deadline = Instant::now() + TIMEOUT;
+    loop {
+        if let Some(status) = child.try_wait().expect("try_wait") {
+            return status;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "{what} did not exit within {TIMEOUT:?}"
+        );
+        std::thread::sleep(Duration::from_millis(20));
     }
 }
 
