@@ -270,8 +270,8 @@ impl Detector {
             };
         }
         if search != SearchKind::Window {
-            let (lo, hi) = self.full_frame_radii();
-            self.search_full_frame(image, lo, hi);
+            let ranges = self.full_frame_radii();
+            self.search_full_frame(image, ranges);
             if !self.circles.is_empty() {
                 self.lost_radius_px = None;
             }
@@ -307,7 +307,8 @@ impl Detector {
     /// tracked ball. Circles best first.
     pub fn detect_full_frame(&mut self, image: &GreyImage<'_>) -> Result<&[Circle], DetectError> {
         self.check_size(image)?;
-        self.search_full_frame(image, self.config.radius_min_px, self.config.radius_max_px);
+        let range = (self.config.radius_min_px, self.config.radius_max_px);
+        self.search_full_frame(image, [Some(range), None]);
         Ok(&self.circles)
     }
 
@@ -379,21 +380,26 @@ impl Detector {
         }
     }
 
-    /// Radii of a full-frame search: r⁻..=r⁺, widened to a third below and above the radius
-    /// of a ball the window has lost.
-    fn full_frame_radii(&self) -> (usize, usize) {
+    /// Radii of a full-frame search: r⁻..=r⁺, and a third below and above the radius of a
+    /// ball the window has lost. The two ranges stay apart when they do not meet: the radii
+    /// between them would cost most of the search and hold neither ball.
+    fn full_frame_radii(&self) -> [Option<(usize, usize)>; 2] {
         let (lo, hi) = (self.config.radius_min_px, self.config.radius_max_px);
         let Some(lost) = self.lost_radius_px else {
-            return (lo, hi);
+            return [Some((lo, hi)), None];
         };
         // The pyramid's first level needs 3 px circles.
         let floor = if self.config.pyramid_levels > 0 { 6 } else { 1 };
         let lost_lo = ((lost * 0.67).floor() as usize).max(floor);
         let lost_hi = ((lost * 1.33).ceil() as usize).min(self.searcher.radius_max());
-        (lo.min(lost_lo), hi.max(lost_hi))
+        if lost_lo > hi + 1 || lost_hi + 1 < lo {
+            [Some((lo, hi)), Some((lost_lo, lost_hi))]
+        } else {
+            [Some((lo.min(lost_lo), hi.max(lost_hi))), None]
+        }
     }
 
-    fn search_full_frame(&mut self, image: &GreyImage<'_>, r_lo: usize, r_hi: usize) {
+    fn search_full_frame(&mut self, image: &GreyImage<'_>, ranges: [Option<(usize, usize)>; 2]) {
         let whole = Region {
             x0: 0,
             y0: 0,
@@ -403,17 +409,19 @@ impl Detector {
         self.searched = whole;
         self.confirmed.clear();
         let levels = self.config.pyramid_levels;
-        if levels == 0 {
-            self.searcher.search(
-                self.evaluation,
-                image,
-                whole,
-                r_lo,
-                r_hi,
-                self.config.full_resolution_thresholds(),
-            );
-            self.keep_distinct_peaks();
-        } else {
+        for (r_lo, r_hi) in ranges.into_iter().flatten() {
+            if levels == 0 {
+                self.searcher.search(
+                    self.evaluation,
+                    image,
+                    whole,
+                    r_lo,
+                    r_hi,
+                    self.config.full_resolution_thresholds(),
+                );
+                self.keep_distinct_peaks();
+                continue;
+            }
             // Each band of radii on the coarsest level where its circles keep 8 px.
             for level in 1..=levels {
                 let band_lo = if level == 1 {
@@ -436,8 +444,8 @@ impl Detector {
                     self.search_pyramid(image, level, band_lo, band_hi, coarse, fine);
                 }
             }
-            self.sort_confirmed();
         }
+        self.sort_confirmed();
         self.finish();
         self.emit(image);
     }
