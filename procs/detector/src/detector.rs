@@ -134,6 +134,10 @@ pub enum DetectError {
 /// Full-resolution peaks kept from the confirmation of one coarse candidate.
 const CONFIRMED_PER_COARSE: usize = 3;
 
+/// Least radius a circle keeps on a pyramid level it is searched on, in that level's pixels:
+/// smaller circles on a coarser level were found less often (see `pyramid_levels`).
+const MIN_COARSE_RADIUS_PX: usize = 8;
+
 /// The ball being followed: its last circle and rates of change, per nanosecond.
 #[derive(Debug, Clone, Copy)]
 struct Track {
@@ -409,38 +413,33 @@ impl Detector {
         self.searched = whole;
         self.confirmed.clear();
         let levels = self.config.pyramid_levels;
+        let c = &self.config;
+        let coarse = Thresholds {
+            alpha_min: c.alpha_min_coarse,
+            response_min: c.response_min_coarse,
+        };
+        let fine = c.full_resolution_thresholds();
         for (r_lo, r_hi) in ranges.into_iter().flatten() {
             if levels == 0 {
-                self.searcher.search(
-                    self.evaluation,
-                    image,
-                    whole,
-                    r_lo,
-                    r_hi,
-                    self.config.full_resolution_thresholds(),
-                );
+                self.searcher
+                    .search(self.evaluation, image, whole, r_lo, r_hi, fine);
                 self.keep_distinct_peaks();
                 continue;
             }
-            // Each band of radii on the coarsest level where its circles keep 8 px.
+            // Each band of radii on the coarsest level where its circles keep
+            // MIN_COARSE_RADIUS_PX.
             for level in 1..=levels {
                 let band_lo = if level == 1 {
                     r_lo
                 } else {
-                    r_lo.max(8usize << level)
+                    r_lo.max(MIN_COARSE_RADIUS_PX << level)
                 };
                 let band_hi = if level == levels {
                     r_hi
                 } else {
-                    r_hi.min((8usize << (level + 1)) - 1)
+                    r_hi.min((MIN_COARSE_RADIUS_PX << (level + 1)) - 1)
                 };
                 if band_lo <= band_hi {
-                    let c = &self.config;
-                    let coarse = Thresholds {
-                        alpha_min: c.alpha_min_coarse,
-                        response_min: c.response_min_coarse,
-                    };
-                    let fine = c.full_resolution_thresholds();
                     self.search_pyramid(image, level, band_lo, band_hi, coarse, fine);
                 }
             }
@@ -524,11 +523,12 @@ impl Detector {
         let region = clip_square(cx, cy, half, image);
         self.searched = region;
         let (lo, hi) = (window.radius_min_px, window.radius_max_px);
-        // A ball close to the camera fills a large window: searched like the full frame,
-        // on the coarsest level that keeps its smallest circle 8 px, then confirmed.
+        // A ball close to the camera fills a large window: searched like the full frame, on
+        // the coarsest level that keeps its smallest circle MIN_COARSE_RADIUS_PX, then
+        // confirmed.
         let level = (1..=self.config.pyramid_levels)
             .rev()
-            .find(|&l| lo >> l >= 8)
+            .find(|&l| lo >> l >= MIN_COARSE_RADIUS_PX)
             .filter(|_| region.width.min(region.height) > 2 * lo);
         match level {
             Some(level) => {
