@@ -6,8 +6,10 @@
 //! predictor keeps the state of the last cycle and integrates only the new interval, restarting
 //! from `t₀` when the estimate changes. No allocation.
 //!
-//! A rolling ball (paper V-D) is predicted on the floor at constant velocity, `p₀ + v₀·t` with
-//! the vertical parts dropped: the flight model would make it fall and bounce.
+//! A rolling ball (paper V-D) is predicted on the floor at constant velocity, `p₀ + v₀·(t − t₀)`
+//! with the vertical parts dropped: the flight model would make it fall and bounce. Its origin
+//! may lie ahead of the control time (the controller takes the catch point, the one point of the
+//! floor path the estimate gives), so the line is extrapolated backwards as well as forwards.
 
 use nalgebra::{Point3, Vector3};
 use shared_types::flight::{BallState, BallisticModel};
@@ -67,17 +69,18 @@ impl BallPredictor {
     }
 
     /// The ball at `t_secs` (controller time), `None` without an origin or if the model cannot
-    /// integrate (a non-finite origin). A time before `t₀` gives the state at `t₀`.
+    /// integrate (a non-finite origin). For a flying ball a time before `t₀` gives the state at
+    /// `t₀`; a rolling one is on its line at any time.
     pub fn predict(&mut self, t_secs: f64) -> Option<PredictedBall> {
         let origin = self.origin?;
-        let since_t0 = (t_secs - origin.t0_secs).max(0.0);
         if origin.rolling {
             let velocity = Vector3::new(origin.v0.x, origin.v0.y, 0.0);
             return Some(PredictedBall {
-                position: origin.p0 + velocity * since_t0,
+                position: origin.p0 + velocity * (t_secs - origin.t0_secs),
                 velocity,
             });
         }
+        let since_t0 = (t_secs - origin.t0_secs).max(0.0);
         let mut state = match self.state {
             Some(state) if state.time_secs <= since_t0 => state,
             _ => BallState::launch(Point3::from(origin.p0), origin.v0),
@@ -140,5 +143,8 @@ mod tests {
         let predicted = sut.predict(1.0).unwrap();
         assert_relative_eq!(predicted.position, Vector3::new(2.0, 0.5, 0.0425));
         assert_relative_eq!(predicted.velocity, Vector3::new(-3.0, 0.2, 0.0));
+        // Before t₀ the ball was on the same line, behind p₀.
+        let earlier = sut.predict(-0.5).unwrap();
+        assert_relative_eq!(earlier.position, Vector3::new(6.5, 0.2, 0.0425));
     }
 }

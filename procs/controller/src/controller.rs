@@ -606,11 +606,26 @@ impl Controller {
         self.throw.last_estimate_key = Some(key);
         self.throw.last_estimate_secs = Some(t);
         let rolling = MotionClass::try_from(estimate.motion_class) == Ok(MotionClass::Rolling);
-        let p0 = Vector3::from(estimate.p0_in_world_m);
-        let v0 = Vector3::from(estimate.v0_in_world_mps);
+        // A rolling ball's floor path is known through its catch point, from the estimator's fit
+        // on the floor (V-D); `p₀`, `v₀` are the flight model's, which a ball on the floor does
+        // not follow (it predicts the ball far ahead of where it rolls, and the rotation turns
+        // the camera away from it).
+        let (origin_secs, p0, v0) = if rolling && estimate.has_catch_point() {
+            (
+                self.secs(estimate.catch_time_nanos),
+                Vector3::from(estimate.catch_point_in_world_m),
+                Vector3::from(estimate.ball_velocity_at_catch_mps),
+            )
+        } else {
+            (
+                self.secs(estimate.t0_nanos),
+                Vector3::from(estimate.p0_in_world_m),
+                Vector3::from(estimate.v0_in_world_mps),
+            )
+        };
         if p0.iter().chain(v0.iter()).all(|v| v.is_finite()) {
             self.predictor.set_origin(BallOrigin {
-                t0_secs: self.secs(estimate.t0_nanos),
+                t0_secs: origin_secs,
                 p0,
                 v0,
                 rolling,

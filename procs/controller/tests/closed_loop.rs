@@ -553,9 +553,6 @@ fn a_bouncing_throw_is_caught_after_its_bounce() {
 }
 
 #[test]
-#[ignore = "not achieved yet: the detections' line of sight keeps the rolling ball in view \
-            until the first estimates, but while tracking the rotation servo loses it and the \
-            controller stops (BallLost) before the final estimate"]
 fn a_rolling_ball_meets_open_fingers_on_the_floor_with_the_camera_level() {
     let throw = rolling(START_NANOS + 100_000_000);
     // Waiting for a rolling ball, the camera looks down at the floor where it comes from.
