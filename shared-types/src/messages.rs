@@ -316,6 +316,17 @@ pub enum MotionClass {
     Rolling = 3,
 }
 
+impl MotionClass {
+    /// Its name: `flying`, `bouncing` or `rolling`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Flying => "flying",
+            Self::Bouncing => "bouncing",
+            Self::Rolling => "rolling",
+        }
+    }
+}
+
 impl TryFrom<u32> for MotionClass {
     type Error = UnknownCode;
     fn try_from(code: u32) -> Result<Self, UnknownCode> {

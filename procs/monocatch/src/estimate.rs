@@ -145,14 +145,6 @@ struct EstimateJson {
     solve_secs: f64,
 }
 
-fn class_name(class: MotionClass) -> &'static str {
-    match class {
-        MotionClass::Flying => "flying",
-        MotionClass::Bouncing => "bouncing",
-        MotionClass::Rolling => "rolling",
-    }
-}
-
 fn to_json(implementation: Implementation, estimate: &Estimate, solve_secs: f64) -> EstimateJson {
     let residual_rms = match (estimate.motion, &estimate.rolling) {
         (MotionClass::Rolling, Some(r)) => r.residual_rms,
@@ -162,7 +154,7 @@ fn to_json(implementation: Implementation, estimate: &Estimate, solve_secs: f64)
         implementation: implementation.to_string(),
         p0_m: estimate.p0_in_world.coords.into(),
         v0_mps: estimate.v0_in_world.into(),
-        class: class_name(estimate.motion),
+        class: estimate.motion.name(),
         solution: format!("{:?}", estimate.solution).to_lowercase(),
         catch: estimate.catch.map(|c| CatchJson {
             time_s: c.time_secs,

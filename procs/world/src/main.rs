@@ -28,7 +28,7 @@ use shared_types::services::{CELL_EVENTS, DEFAULT_DOMAIN, GRIPPER, TRUTH};
 use world::cell::{Cell, CellConfig};
 use world::emulator::{DeadlinePolicy, EmulatorConfig, EmulatorPhase, ReplyEffect};
 use world::truth_log::{write_header, write_row};
-use world::{Scenario, Throw, ThrowGenerator};
+use world::{Scenario, Throw, ThrowClass, ThrowGenerator};
 
 /// Runs the simulated cell in real time.
 #[derive(Debug, Parser)]
@@ -49,6 +49,10 @@ struct Args {
     /// Index of the first throw in the scenario.
     #[arg(long, default_value_t = 0)]
     first_throw: u64,
+    /// Only throws of this kind (flying, bouncing or rolling): the first `--throws` of them from
+    /// `--first-throw` on, as the paper threw each kind in a series of its own.
+    #[arg(long)]
+    class: Option<ThrowClass>,
     /// Seconds between releases.
     #[arg(long, default_value_t = 4.0)]
     interval_s: f64,
@@ -127,7 +131,7 @@ fn main() -> anyhow::Result<()> {
         }
         None => None,
     };
-    let throws = prepare_throws(&scenario, args.first_throw, args.throws)?;
+    let throws = prepare_throws(&scenario, args.first_throw, args.throws, args.class)?;
 
     enter_realtime(&RealtimeSettings {
         cpu: args.cpu,
@@ -274,21 +278,31 @@ fn main() -> anyhow::Result<()> {
 }
 
 /// Makes the throws on a thread of their own: solving a launch takes longer than a cycle.
-fn prepare_throws(scenario: &Scenario, first: u64, count: u64) -> anyhow::Result<Receiver<Throw>> {
+fn prepare_throws(
+    scenario: &Scenario,
+    first: u64,
+    count: u64,
+    class: Option<ThrowClass>,
+) -> anyhow::Result<Receiver<Throw>> {
     let generator = ThrowGenerator::new(scenario.clone())?;
     let (sender, receiver) = sync_channel(2);
     std::thread::Builder::new()
         .name("throws".into())
         .spawn(move || {
-            let mut index = first;
-            while count == 0 || index < first + count {
+            let (mut index, mut made) = (first, 0);
+            while count == 0 || made < count {
                 match generator.throw(index) {
-                    Ok(throw) => {
+                    Ok(throw) if class.is_none_or(|class| throw.class == class) => {
+                        made += 1;
                         if sender.send(throw).is_err() {
                             return;
                         }
                     }
-                    Err(e) => tracing::warn!("skipping: {e}"),
+                    Ok(_) => {}
+                    Err(e) => {
+                        made += 1;
+                        tracing::warn!("skipping: {e}");
+                    }
                 }
                 index += 1;
             }

@@ -41,6 +41,35 @@ pub enum ThrowClass {
     Rolling,
 }
 
+impl ThrowClass {
+    /// Every kind, in the paper's order.
+    pub const ALL: [ThrowClass; 3] = [Self::Flying, Self::Bouncing, Self::Rolling];
+
+    /// Its name: `flying`, `bouncing` or `rolling`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Flying => "flying",
+            Self::Bouncing => "bouncing",
+            Self::Rolling => "rolling",
+        }
+    }
+}
+
+/// A name that is not a [`ThrowClass`]'s.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown throw class {0:?}: flying, bouncing or rolling")]
+pub struct UnknownThrowClass(pub String);
+
+impl std::str::FromStr for ThrowClass {
+    type Err = UnknownThrowClass;
+    fn from_str(name: &str) -> Result<Self, Self::Err> {
+        Self::ALL
+            .into_iter()
+            .find(|class| class.name() == name)
+            .ok_or_else(|| UnknownThrowClass(name.to_owned()))
+    }
+}
+
 /// One throw: its coefficients, its launch, its ground-truth trajectory from release (t = 0).
 #[derive(Debug, Clone)]
 pub struct Throw {
@@ -386,5 +415,19 @@ fn check_class(
             .into())
         }
         _ => Ok(()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn class_names_round_trip_and_an_unknown_one_is_named() {
+        for class in ThrowClass::ALL {
+            assert_eq!(class.name().parse(), Ok(class));
+        }
+        let error = "lobbed".parse::<ThrowClass>().unwrap_err();
+        assert!(error.to_string().contains("\"lobbed\""), "{error}");
     }
 }
