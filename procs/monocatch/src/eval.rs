@@ -6,12 +6,14 @@
 //! their number. A throw is caught only when the cell's gripper says so.
 
 pub mod lockstep;
+pub mod realtime;
 pub mod report;
 pub mod summary;
 
 use std::path::PathBuf;
-use std::sync::Mutex;
+use std::sync::atomic::AtomicBool;
 use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
 
 use anyhow::Context;
 use clap::Args;
@@ -51,6 +53,22 @@ pub struct EvalArgs {
     /// Also write every throw and the summary as JSON to this file.
     #[arg(long)]
     json: Option<PathBuf>,
+    /// Run the pipeline as separate processes under the supervisor, in real time, against the
+    /// world process (one series per kind of throw), instead of in lockstep.
+    #[arg(long)]
+    realtime: bool,
+    /// With --realtime: the launch file whose processes (world, grabber, detector, estimator,
+    /// controller) run the cell; the built-in default is the repository's
+    /// procs/supervisor/launch/cell.toml.
+    #[arg(long, requires = "realtime")]
+    launch: Option<PathBuf>,
+    /// With --realtime: seconds between releases.
+    #[arg(long, default_value_t = 4.0, requires = "realtime")]
+    interval_s: f64,
+    /// With --realtime: what a missed C4G reply deadline does, `strict` (drive-off, as on the
+    /// real C4G) or `tolerate:N` (N misses in a row before one); the launch file's by default.
+    #[arg(long, requires = "realtime")]
+    c4g_policy: Option<String>,
     /// Also write a report to this directory (created if missing): index.html with the catch
     /// table and SVG plots of the paper's Fig. 11, 12, 14, 15 and 16.
     #[arg(long)]
@@ -137,20 +155,35 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         args.throws,
         args.class.map(ClassArg::class),
     )?;
-    let records = run_campaign(&scenario, &indices, &config, jobs, |r| {
+    let on_done = |r: &ThrowRecord| {
         progress.inc(1);
         progress.set_message(format!("throw {} {}", r.index, r.outcome));
-    })?;
+    };
+    let (records, profile) = if args.realtime {
+        let campaign =
+            realtime::run_campaign(&scenario, &indices, &realtime_options(args)?, on_done)?;
+        (campaign.records, Some(campaign.profile))
+    } else {
+        (
+            run_campaign(&scenario, &indices, &config, jobs, on_done)?,
+            None,
+        )
+    };
     progress.finish_and_clear();
 
     let summary = Summary::of(&records);
-    let table = summary.table(args.implementation.name());
+    let mut table = summary.table(args.implementation.name());
+    if let Some(profile) = &profile {
+        table.push_str(&format!("\n{profile}"));
+    }
     print!("{table}");
     if let Some(path) = &args.json {
         let json = serde_json::json!({
             "implementation": args.implementation.name(),
+            "mode": if args.realtime { "realtime" } else { "lockstep" },
             "outlier_rejection": !args.no_outlier_rejection,
             "summary": summary,
+            "profile": profile,
             "throws": records,
         });
         std::fs::write(path, serde_json::to_string_pretty(&json)? + "\n")
@@ -161,12 +194,53 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
             table: &table,
             records: &records,
             config: &config,
-            jobs,
+            mode: if args.realtime {
+                report::Mode::Realtime
+            } else {
+                report::Mode::Lockstep { jobs }
+            },
         };
         report::write(dir, &campaign)?;
         eprintln!("wrote {}", dir.join(report::INDEX).display());
     }
     Ok(())
+}
+
+/// What a real-time campaign needs from the command line: the launch file, the scenario file
+/// the world reads, and the estimator's configuration.
+///
+/// # Errors
+/// A launch file that cannot be read.
+fn realtime_options(args: &EvalArgs) -> anyhow::Result<realtime::RealtimeOptions> {
+    let launch = match &args.launch {
+        Some(path) => std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read the launch file {}", path.display()))?,
+        None => realtime::CELL_LAUNCH.to_owned(),
+    };
+    anyhow::ensure!(
+        args.interval_s.is_finite() && args.interval_s > 0.0,
+        "--interval-s {} is not a positive duration",
+        args.interval_s
+    );
+    let interrupted = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, Arc::clone(&interrupted))
+            .context("installing signal handlers")?;
+    }
+    Ok(realtime::RealtimeOptions {
+        launch,
+        scenario_path: args.scenario.clone(),
+        implementation: args.implementation,
+        // TOML's `inf`: the reliability test never rejects.
+        estimator_config: args
+            .no_outlier_rejection
+            .then(|| "[paper.reliability]\nsigma_factor = inf\n".to_owned()),
+        interval_s: args.interval_s,
+        c4g_policy: args.c4g_policy.clone(),
+        record_series: args.report.is_some(),
+        interrupted,
+        work_dir: std::env::temp_dir().join(format!("monocatch-eval-{}", std::process::id())),
+    })
 }
 
 /// Runs the throws `indices` on `jobs` threads; the records come back in the order given.

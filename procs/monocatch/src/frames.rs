@@ -3,15 +3,16 @@
 use std::io::Write;
 use std::time::Duration;
 
-use anyhow::{Context, bail};
+use anyhow::bail;
 use clap::{Args, Subcommand};
 use grabber::TestPattern;
-use hdrhistogram::Histogram;
 use serde::Serialize;
 use shared_types::bus::Bus;
 use shared_types::clock::monotonic_nanos;
 use shared_types::messages::{FrameHeader, Stage};
 use shared_types::services::{DEFAULT_DOMAIN, FRAMES_QOS};
+
+use crate::profile::{Latency, latency_histogram};
 
 /// Tools on the frame stream.
 #[derive(Debug, Subcommand)]
@@ -48,25 +49,6 @@ pub struct WatchArgs {
     /// Print the summary as one JSON line.
     #[arg(long)]
     json: bool,
-}
-
-/// Delivery latency percentiles (µs).
-#[derive(Debug, Serialize)]
-struct Latency {
-    p50_us: f64,
-    p99_us: f64,
-    max_us: f64,
-}
-
-impl Latency {
-    fn of(histogram: &Histogram<u64>) -> Self {
-        let us = |nanos: u64| nanos as f64 / 1e3;
-        Self {
-            p50_us: us(histogram.value_at_quantile(0.5)),
-            p99_us: us(histogram.value_at_quantile(0.99)),
-            max_us: us(histogram.max()),
-        }
-    }
 }
 
 /// What `watch` saw.
@@ -156,9 +138,8 @@ fn watch(args: &WatchArgs) -> anyhow::Result<()> {
 
     let mut tracker = SequenceTracker::default();
     // 1 ns to 60 s at 3 significant digits; longer waits saturate at 60 s.
-    let histogram = || Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3);
-    let mut delivery = histogram().context("latency histogram")?;
-    let mut since_exposure = histogram().context("latency histogram")?;
+    let mut delivery = latency_histogram();
+    let mut since_exposure = latency_histogram();
     let (mut frames, mut corrupt) = (0u64, 0u64);
     let mut first_nanos = None;
     let mut last_nanos = monotonic_nanos();

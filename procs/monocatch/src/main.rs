@@ -8,6 +8,7 @@ mod detect;
 mod estimate;
 mod eval;
 mod frames;
+mod profile;
 mod render;
 
 use clap::{Parser, Subcommand};
@@ -42,6 +43,9 @@ enum Command {
     /// Camera frames on the bus.
     #[command(subcommand)]
     Frames(frames::FramesCommand),
+    /// The pipeline's latency per stage, end to end and its losses, from the stamps its
+    /// messages carry: of the running cell, or of a recording.
+    Profile(profile::ProfileArgs),
     /// Render frames of a scenario's throw with the simulated camera to PNG files.
     Render(render::RenderArgs),
 }
@@ -55,6 +59,7 @@ fn main() -> anyhow::Result<()> {
         Command::CalibrateBounce(args) => calibrate::run(&args),
         Command::Eval(args) => eval::run(&args),
         Command::Frames(command) => frames::run(command),
+        Command::Profile(args) => profile::run(&args),
         Command::Render(args) => render::run(&args),
     }
 }

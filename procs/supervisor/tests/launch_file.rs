@@ -102,7 +102,15 @@ fn the_cell_launch_file_runs_the_whole_simulated_cell_with_the_controller_stoppe
             .find(|p| p.name == name)
             .expect("in the file")
     };
-    assert_eq!(process("world").args, ["--controller", "127.0.0.1:11000"]);
+    assert_eq!(
+        process("world").args,
+        [
+            "--controller",
+            "127.0.0.1:11000",
+            "--c4g-policy",
+            "tolerate:5"
+        ]
+    );
     assert_eq!(process("grabber").args, ["--source", "sim"]);
     assert_eq!(process("detector").cpus, [1]);
     assert_eq!(process("estimator").args, ["--impl", "paper"]);

@@ -130,13 +130,68 @@ pub struct ThrowRecord {
     pub frames_in_view: u32,
     /// Every estimate the controller received, graded.
     pub estimates: Vec<EstimateGrade>,
-    /// Every time the C4G left open mode (a safety stop): seconds after release, and why.
-    pub drive_offs: Vec<(f64, String)>,
+    /// Every time the C4G left open mode (a safety stop): seconds after release, and why. Known
+    /// in lockstep, where the campaign holds the emulator; none in real time, where the C4G
+    /// tells only the robot controller.
+    pub drive_offs: Option<Vec<(f64, String)>>,
     /// The throw's paths and detection times, when [`LockstepConfig::record_series`] asks for
     /// them. Not serialised: its wall-clock times differ from run to run, and the JSON stays the
     /// same for the same campaign.
     #[serde(skip)]
     pub series: Option<ThrowSeries>,
+}
+
+impl ThrowRecord {
+    /// The record of throw `index` before anything is seen of it.
+    pub fn new(index: u64, class: ThrowClass, reachable: bool) -> Self {
+        Self {
+            index,
+            class: class.name(),
+            outcome: outcome_name(ThrowOutcome::NeverClosed),
+            reachable,
+            ball_in_gripper_m: None,
+            relative_speed_mps: None,
+            estimated_class: None,
+            final_catch_point_error_m: None,
+            measurements_used: 0,
+            measurements_rejected: 0,
+            frames: 0,
+            frames_with_ball: 0,
+            frames_in_view: 0,
+            estimates: Vec::new(),
+            drive_offs: None,
+            series: None,
+        }
+    }
+
+    /// Counts a frame taken between the release and the judgement, with the whole ball in the
+    /// image or not.
+    pub fn count_frame(&mut self, detection: &Detection, ball_in_view: bool) {
+        self.frames += 1;
+        self.frames_with_ball += u32::from(detection.circle_count > 0);
+        self.frames_in_view += u32::from(ball_in_view);
+    }
+
+    /// Takes the cell's judgement: the outcome, and where the ball was when the fingers closed.
+    ///
+    /// # Errors
+    /// An outcome code the cell does not have.
+    pub fn judged(&mut self, event: &CellEvent) -> anyhow::Result<()> {
+        let outcome = ThrowOutcome::try_from(event.outcome)?;
+        self.outcome = outcome_name(outcome);
+        if matches!(
+            outcome,
+            ThrowOutcome::Caught
+                | ThrowOutcome::ClosedEarly
+                | ThrowOutcome::ClosedLate
+                | ThrowOutcome::OutsideVolume
+                | ThrowOutcome::TooFast
+        ) {
+            self.ball_in_gripper_m = Some(event.ball_in_gripper_m);
+            self.relative_speed_mps = Some(event.relative_speed_mps);
+        }
+        Ok(())
+    }
 }
 
 /// A point of a path at a time after the release.
@@ -168,12 +223,41 @@ pub struct CatchPointSample {
 pub struct DetectionTiming {
     /// From the camera to the ball's centre at the middle of the exposure (m, ground truth).
     pub distance_m: f64,
-    /// Wall time of the detector's call on the frame (s): measured here, around the library.
+    /// Time the detector took on the frame (s): in lockstep the wall time of the library call,
+    /// in real time the detector process's own processing time.
     pub detect_wall_s: f64,
     /// Whether the whole frame was searched (no track, or the window lost the ball).
     pub full_frame: bool,
     /// Whether a ball was found.
     pub found: bool,
+}
+
+impl DetectionTiming {
+    /// The timing of `detection`, which took `detect_s`, with the ball `distance_m` away.
+    pub fn of(detection: &Detection, distance_m: f64, detect_s: f64) -> Self {
+        Self {
+            distance_m,
+            detect_wall_s: detect_s,
+            full_frame: detection.search_kind
+                == shared_types::messages::SearchKind::FullFrame as u32,
+            found: detection.circle_count > 0,
+        }
+    }
+}
+
+impl CatchPointSample {
+    /// The catch point of `estimate`, received at `received_nanos`, of a throw released at
+    /// `release_nanos`.
+    pub fn of(estimate: &BallEstimate, received_nanos: u64, release_nanos: u64) -> Self {
+        let since_release_s = |nanos: u64| (nanos as i128 - release_nanos as i128) as f64 * 1e-9;
+        Self {
+            received_s: since_release_s(received_nanos),
+            catch_time_s: since_release_s(estimate.catch_time_nanos),
+            catch_point_in_world_m: estimate.catch_point_in_world_m,
+            measurements_used: estimate.measurements_used,
+            is_final: estimate.is_final(),
+        }
+    }
 }
 
 /// What a report draws of one throw, beyond its record.
@@ -209,23 +293,6 @@ impl ThrowSeries {
             .iter()
             .find(|c| c.is_final)
             .or(self.catch_points.last())
-    }
-}
-
-/// The name of a throw class, as in the records.
-pub fn class_name(class: ThrowClass) -> &'static str {
-    match class {
-        ThrowClass::Flying => "flying",
-        ThrowClass::Bouncing => "bouncing",
-        ThrowClass::Rolling => "rolling",
-    }
-}
-
-fn motion_class_name(class: MotionClass) -> &'static str {
-    match class {
-        MotionClass::Flying => "flying",
-        MotionClass::Bouncing => "bouncing",
-        MotionClass::Rolling => "rolling",
     }
 }
 
@@ -312,24 +379,7 @@ pub fn run_throw(
     let mut judged: Option<CellEvent> = None;
     let mut end_nanos =
         release_nanos + (scenario.duration_s * 1e9) as u64 + config.after_outcome_nanos;
-    let mut record = ThrowRecord {
-        index,
-        class: class_name(class),
-        outcome: outcome_name(ThrowOutcome::NeverClosed),
-        reachable,
-        ball_in_gripper_m: None,
-        relative_speed_mps: None,
-        estimated_class: None,
-        final_catch_point_error_m: None,
-        measurements_used: 0,
-        measurements_rejected: 0,
-        frames: 0,
-        frames_with_ball: 0,
-        frames_in_view: 0,
-        estimates: Vec::new(),
-        drive_offs: Vec::new(),
-        series: None,
-    };
+    let mut record = ThrowRecord::new(index, class, reachable);
     let mut series = config.record_series.then(ThrowSeries::default);
     // The estimator as it was at its first final estimate, whose path the report draws.
     let mut at_final: Option<Box<dyn TrajectoryEstimator>> = None;
@@ -401,7 +451,7 @@ pub fn run_throw(
                             cell.truth(),
                             since_release_s(now),
                             grasp_offset_m,
-                            command.desired_camera_position,
+                            Some(command.desired_camera_position),
                             judged.is_none(),
                         );
                     }
@@ -477,12 +527,10 @@ pub fn run_throw(
             detection.processing_nanos = config.detection_latency_nanos;
             detection.trace.mark_emitted(Stage::Detector, due);
             if request.exposure_start_nanos >= release_nanos && judged.is_none() {
-                record.frames += 1;
-                record.frames_with_ball += u32::from(detection.circle_count > 0);
-                let seen = window
+                let in_view = window
                     .get(window.len() / 2)
                     .is_some_and(|s| fully_in_view(&camera, s));
-                record.frames_in_view += u32::from(seen);
+                record.count_frame(&detection, in_view);
             }
             // Also the frame whose exposure the release falls in: the first full-frame
             // detection is often made on it. The distance is the ball's from the middle of the
@@ -495,13 +543,9 @@ pub fn run_throw(
                     .skip(window.len() / 2)
                     .find_map(ball_distance_m)
             {
-                series.detections.push(DetectionTiming {
-                    distance_m,
-                    detect_wall_s,
-                    full_frame: detection.search_kind
-                        == shared_types::messages::SearchKind::FullFrame as u32,
-                    found: detection.circle_count > 0,
-                });
+                series
+                    .detections
+                    .push(DetectionTiming::of(&detection, distance_m, detect_wall_s));
             }
             detections_in_flight.push_back((due, detection));
         }
@@ -532,13 +576,9 @@ pub fn run_throw(
             if let Some(series) = series.as_mut()
                 && estimate.has_catch_point()
             {
-                series.catch_points.push(CatchPointSample {
-                    received_s: since_release_s(due),
-                    catch_time_s: since_release_s(estimate.catch_time_nanos),
-                    catch_point_in_world_m: estimate.catch_point_in_world_m,
-                    measurements_used: estimate.measurements_used,
-                    is_final: estimate.is_final(),
-                });
+                series
+                    .catch_points
+                    .push(CatchPointSample::of(&estimate, due, release_nanos));
             }
         }
     }
@@ -553,30 +593,20 @@ pub fn run_throw(
         record.series = Some(series);
     }
     if let Some(event) = judged {
-        record.outcome = outcome_name(ThrowOutcome::try_from(event.outcome)?);
-        if matches!(
-            ThrowOutcome::try_from(event.outcome)?,
-            ThrowOutcome::Caught
-                | ThrowOutcome::ClosedEarly
-                | ThrowOutcome::ClosedLate
-                | ThrowOutcome::OutsideVolume
-                | ThrowOutcome::TooFast
-        ) {
-            record.ball_in_gripper_m = Some(event.ball_in_gripper_m);
-            record.relative_speed_mps = Some(event.relative_speed_mps);
-        }
+        record.judged(&event)?;
     } else if !reachable {
         record.outcome = outcome_name(ThrowOutcome::OutOfReach);
     }
-    record.drive_offs = cell
-        .emulator()
-        .drive_offs()
-        .iter()
-        .map(|d| {
-            let after_release_s = (d.at_nanos as i128 - release_nanos as i128) as f64 * 1e-9;
-            (after_release_s, d.reason.to_string())
-        })
-        .collect();
+    record.drive_offs = Some(
+        cell.emulator()
+            .drive_offs()
+            .iter()
+            .map(|d| {
+                let after_release_s = (d.at_nanos as i128 - release_nanos as i128) as f64 * 1e-9;
+                (after_release_s, d.reason.to_string())
+            })
+            .collect(),
+    );
     Ok(record)
 }
 
@@ -586,7 +616,7 @@ pub fn run_throw(
 /// field of view (19° × 14°) cannot hold a release from the floor and one from two metres at
 /// once, so the operator, as in the paper's campaign, knows whether the next throw rolls. This
 /// uses what the operator knows of the thrower, never the throw itself.
-fn watch_pose(
+pub(super) fn watch_pose(
     robot: &SmartSixOnTrack,
     scenario: &Scenario,
     class: ThrowClass,
@@ -620,14 +650,14 @@ fn watch_pose(
 }
 
 /// Adds one C4G cycle's truth at `time_s` after release, and the camera position the
-/// controller aimed for, to the paths of `series`; the ball only while `ball_in_flight` (after
+/// controller aimed for where known, to the paths of `series`; the ball only while `ball_in_flight` (after
 /// the judgement it is the gripper's).
-fn record_paths(
+pub(super) fn record_paths(
     series: &mut ThrowSeries,
     truth: &CellTruth,
     time_s: f64,
     grasp_offset_m: f64,
-    planned_camera_in_world: Vector3<f64>,
+    planned_camera_in_world: Option<Vector3<f64>>,
     ball_in_flight: bool,
 ) {
     let at = |position: Vector3<f64>| TimedPoint {
@@ -642,9 +672,9 @@ fn record_paths(
     series.ball_radius_m = truth.ball_radius_m;
     series.camera_in_world.push(at(camera));
     series.grasp_centre_in_world.push(at(grasp_centre));
-    series
-        .planned_camera_in_world
-        .push(at(planned_camera_in_world));
+    if let Some(planned) = planned_camera_in_world {
+        series.planned_camera_in_world.push(at(planned));
+    }
     if ball_in_flight && truth.ball_phase != BallPhase::Absent as u32 {
         series
             .ball_in_world
@@ -680,7 +710,7 @@ fn predicted_path(
 }
 
 /// From the camera to the ball of a sample (m), if the ball is in front of it.
-fn ball_distance_m(sample: &SceneSample) -> Option<f64> {
+pub(super) fn ball_distance_m(sample: &SceneSample) -> Option<f64> {
     let ball = sample.ball?;
     let in_camera = sample
         .world_from_camera
@@ -689,7 +719,7 @@ fn ball_distance_m(sample: &SceneSample) -> Option<f64> {
 }
 
 /// Whether the whole ball of a sample is in the image, in front of the camera.
-fn fully_in_view(camera: &CameraIntrinsics, sample: &SceneSample) -> bool {
+pub(super) fn fully_in_view(camera: &CameraIntrinsics, sample: &SceneSample) -> bool {
     let Some(ball) = sample.ball else {
         return false;
     };
@@ -708,7 +738,7 @@ fn fully_in_view(camera: &CameraIntrinsics, sample: &SceneSample) -> bool {
 }
 
 /// Grades an estimate the controller received at `received_nanos` against ground truth.
-fn grade(
+pub(super) fn grade(
     record: &mut ThrowRecord,
     estimate: &BallEstimate,
     received_nanos: u64,
@@ -719,7 +749,7 @@ fn grade(
     record.measurements_rejected = estimate.measurements_rejected;
     record.estimated_class = MotionClass::try_from(estimate.motion_class)
         .ok()
-        .map(motion_class_name);
+        .map(MotionClass::name);
     if !estimate.has_catch_point() {
         return;
     }

@@ -25,9 +25,21 @@ pub struct Campaign<'a> {
     pub records: &'a [ThrowRecord],
     /// How the throws were run (the detector, camera and scene of Fig. 11 too).
     pub config: &'a LockstepConfig,
-    /// Threads that ran throws side by side: they share the cores the detection times of
-    /// Fig. 12 were measured on.
-    pub jobs: usize,
+    /// How the throws ran.
+    pub mode: Mode,
+}
+
+/// How a campaign's throws ran.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    /// On one virtual clock, on `jobs` threads side by side: they share the cores the
+    /// detection times of Fig. 12 were measured on.
+    Lockstep {
+        /// Threads.
+        jobs: usize,
+    },
+    /// As separate processes under the supervisor, in real time.
+    Realtime,
 }
 
 /// One figure of the page.
@@ -109,20 +121,28 @@ pub fn write(dir: &Path, campaign: &Campaign<'_>) -> anyhow::Result<()> {
 
     let detector_first = figures.len();
     if let Some((record, series)) = shown.first() {
-        let profile = if cfg!(debug_assertions) {
+        let build = if cfg!(debug_assertions) {
             "debug"
         } else {
             "release"
         };
+        let measured = match campaign.mode {
+            Mode::Lockstep { jobs } => format!(
+                "the wall time of each detector call, measured around the detector library in \
+                 this {build} build with {jobs} throw(s) running side by side"
+            ),
+            Mode::Realtime => "the processing time the detector process stamped on each \
+                               detection, in real time"
+                .to_owned(),
+        };
         figures.push(Figure {
             file: "fig12.svg".to_string(),
             caption: format!(
-                "Fig. 12, throw {} ({}): the wall time of each detector call on the frames \
-                 exposed from the release to the judgement, against the true distance from the camera to the ball, with the \
-                 140 fps frame period (dashed). Measured around the detector library in this \
-                 {profile} build with {} throw(s) running side by side; the paper's separate time \
-                 of the sub-pixel step is not measured, the detector does not expose it.",
-                record.index, record.class, campaign.jobs
+                "Fig. 12, throw {} ({}): {measured}, on the frames exposed from the release to \
+                 the judgement, against the true distance from the camera to the ball, with the \
+                 140 fps frame period (dashed). The paper's separate time of the sub-pixel step \
+                 is not measured, the detector does not expose it.",
+                record.index, record.class
             ),
             svg: plots::detection_times(
                 &format!("Fig. 12: detection time, throw {}", record.index),
@@ -290,9 +310,8 @@ td, th {{ border: 1px solid #ccc; padding: 2px 8px; text-align: right; }}
 </head>
 <body data-images="pending">
 <h1>monocatch catch campaign: {throws} throws</h1>
-<p>Lockstep campaign of the simulated cell (<code>monocatch eval</code>): the cell, the camera,
-the detector, the estimator and the controller on one virtual clock. World frame: z up, x towards
-the thrower, y along the linear track; times are after the ball's release.</p>
+<p>{mode}. World frame: z up, x towards the thrower, y along the linear track; times are after
+the ball's release.</p>
 <h2>Catch table</h2>
 <pre>{table}</pre>
 {summary_figures}
@@ -311,6 +330,19 @@ window.addEventListener("load", () => {{
 </html>
 "#,
         throws = campaign.records.len(),
+        mode = match campaign.mode {
+            Mode::Lockstep { .. } => {
+                "Lockstep campaign of the simulated cell (<code>monocatch eval</code>): the cell, \
+                 the camera, the detector, the estimator and the controller on one virtual clock"
+            }
+            Mode::Realtime => {
+                "Real-time campaign of the simulated cell (<code>monocatch eval --realtime</code>): \
+                 the world, the simulated camera, the detector, the estimator and the controller as \
+                 separate processes under the supervisor, graded from the cell's ground truth; the \
+                 controller's planned path is not on the bus, so Fig. 16 has none, and the \
+                 estimator's predicted path is not either, so Fig. 14 and 15 have none"
+            }
+        },
         table = escape(campaign.table),
         throws_table = throws_table(campaign.records),
     )

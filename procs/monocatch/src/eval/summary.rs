@@ -93,7 +93,8 @@ impl Summary {
             *outcomes.entry(record.outcome).or_default() += 1;
             used += u64::from(record.measurements_used);
             rejected += u64::from(record.measurements_rejected);
-            throws_with_drive_off += u32::from(!record.drive_offs.is_empty());
+            throws_with_drive_off +=
+                u32::from(record.drive_offs.as_ref().is_some_and(|d| !d.is_empty()));
             if record.reachable {
                 final_errors.extend(record.final_catch_point_error_m);
             }
@@ -227,7 +228,7 @@ mod tests {
             frames_with_ball: 100,
             frames_in_view: 100,
             estimates: Vec::new(),
-            drive_offs: Vec::new(),
+            drive_offs: None,
             series: None,
         }
     }

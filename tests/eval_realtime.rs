@@ -1,0 +1,72 @@
+//! `monocatch eval --realtime`: a throw made by the world process, seen and caught by the
+//! pipeline's processes under the supervisor, judged by the cell's gripper, graded against the
+//! cell's ground truth, and profiled from the stamps of the pipeline's messages.
+
+use std::process::{Child, Command, Stdio};
+
+use monocatch_e2e::{binary, wait_for_exit};
+
+/// The campaign's process; on a failed test, SIGTERM makes it stop the cell it launched.
+struct Campaign(Child);
+
+impl Drop for Campaign {
+    fn drop(&mut self) {
+        if matches!(self.0.try_wait(), Ok(None)) {
+            let pid = nix::unistd::Pid::from_raw(self.0.id() as i32);
+            let _ = nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM);
+            let _ = self.0.wait();
+        }
+    }
+}
+
+#[test]
+fn a_real_time_campaign_judges_grades_and_profiles_its_throw() {
+    let dir = std::env::temp_dir().join(format!("mct-eval-realtime-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("a directory for the test's files");
+    let json_path = dir.join("campaign.json");
+    let child = Command::new(binary("monocatch"))
+        .args(["eval", "--realtime", "--throws", "1", "--class", "flying"])
+        // A stock kernel on a loaded machine misses a 2 ms deadline now and then.
+        .args(["--c4g-policy", "tolerate:100", "--json"])
+        .arg(&json_path)
+        .stdin(Stdio::null())
+        .spawn()
+        .expect("starting monocatch eval");
+    let mut campaign = Campaign(child);
+    let status = wait_for_exit(&mut campaign.0, "the real-time campaign");
+    assert!(
+        status.success(),
+        "monocatch eval --realtime ended with {status}"
+    );
+
+    let text = std::fs::read_to_string(&json_path).expect("the campaign's JSON");
+    let json: serde_json::Value = serde_json::from_str(&text).expect("JSON");
+    assert_eq!(json["mode"], "realtime");
+    let throws = json["throws"].as_array().expect("throws");
+    assert_eq!(throws.len(), 1, "{text}");
+    let throw = &throws[0];
+    assert_eq!(throw["class"], "flying");
+    // The cell judged it: a gripper outcome, never the campaign's placeholder.
+    let outcome = throw["outcome"].as_str().expect("an outcome");
+    assert_ne!(outcome, "never closed", "{throw}");
+    assert!(throw["frames_with_ball"].as_u64() > Some(10), "{throw}");
+    let estimates = throw["estimates"].as_array().expect("graded estimates");
+    assert!(!estimates.is_empty(), "no estimate graded: {throw}");
+    assert!(
+        throw["final_catch_point_error_m"].as_f64() < Some(0.2),
+        "{throw}"
+    );
+
+    let profile = &json["profile"];
+    for stage in profile["stages"].as_array().expect("stages") {
+        assert!(
+            stage["processing"]["samples"].as_u64() > Some(0),
+            "no processing time for {stage}"
+        );
+    }
+    assert!(
+        profile["end_to_end"]["samples"].as_u64() > Some(0),
+        "no end-to-end latency: {profile}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
