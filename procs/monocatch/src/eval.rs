@@ -40,6 +40,10 @@ pub struct EvalArgs {
     /// `--first` on, as the paper threw each kind in a series of its own.
     #[arg(long)]
     class: Option<ClassArg>,
+    /// `--throws` of each kind: the first of each from `--first` on, flying, bouncing, then
+    /// rolling.
+    #[arg(long, conflicts_with = "class")]
+    each_class: bool,
     /// Estimator implementation: paper, linear or ekf.
     #[arg(long = "impl", default_value = "paper")]
     implementation: Implementation,
@@ -145,16 +149,30 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         .jobs
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, usize::from))
         .max(1);
-    let progress = ProgressBar::new(args.throws).with_style(
+    let progress = ProgressBar::new(0).with_style(
         ProgressStyle::with_template("{bar:40} {pos}/{len} throws, {msg} [{elapsed} < {eta}]")
             .context("the progress bar's template")?,
     );
-    let indices = select_throws(
-        &scenario,
-        args.first,
-        args.throws,
-        args.class.map(ClassArg::class),
-    )?;
+    let indices = if args.each_class {
+        let mut indices = Vec::new();
+        for class in ThrowClass::ALL {
+            indices.extend(select_throws(
+                &scenario,
+                args.first,
+                args.throws,
+                Some(class),
+            )?);
+        }
+        indices
+    } else {
+        select_throws(
+            &scenario,
+            args.first,
+            args.throws,
+            args.class.map(ClassArg::class),
+        )?
+    };
+    progress.set_length(indices.len() as u64);
     let on_done = |r: &ThrowRecord| {
         progress.inc(1);
         progress.set_message(format!("throw {} {}", r.index, r.outcome));

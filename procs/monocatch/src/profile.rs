@@ -94,7 +94,8 @@ pub struct StageProfile {
     /// From the previous stage's publication to this stage's receipt; the controller's from the
     /// estimate's publication to the first C4G cycle that used it.
     pub queueing: Option<Measured>,
-    /// Its share of one CPU (%), from the supervisor; none for a recording.
+    /// Its mean share of one CPU (%) while the profile listened, from the supervisor; none for a
+    /// recording.
     pub cpu_percent: Option<f64>,
 }
 
@@ -173,6 +174,8 @@ pub struct Profiler {
     /// When the estimate the controller used last was published, to tell a cycle that takes a
     /// new estimate from one that reuses it.
     last_estimate_emitted_nanos: u64,
+    /// Each process's CPU samples: name, sum (%) and count.
+    cpu_sums: Vec<(String, f64, u32)>,
 }
 
 impl Default for Profiler {
@@ -184,6 +187,7 @@ impl Default for Profiler {
             estimates: SequenceCount::default(),
             robot_states: SequenceCount::default(),
             last_estimate_emitted_nanos: 0,
+            cpu_sums: Vec::new(),
         }
     }
 }
@@ -274,8 +278,27 @@ impl Profiler {
         self.last_estimate_emitted_nanos = 0;
     }
 
-    /// The profile so far, with each process's CPU use where known (by process name).
-    pub fn profile(&self, cpu_percent: &[(String, Option<f64>)]) -> Profile {
+    /// One sample of each process's CPU use; the profile gives each one's mean.
+    pub fn cpu_sample(&mut self, cpu_percent: &[(String, Option<f64>)]) {
+        for (process, percent) in cpu_percent {
+            let Some(percent) = percent else { continue };
+            match self.cpu_sums.iter_mut().find(|(name, ..)| name == process) {
+                Some((_, sum, count)) => {
+                    *sum += percent;
+                    *count += 1;
+                }
+                None => self.cpu_sums.push((process.clone(), *percent, 1)),
+            }
+        }
+    }
+
+    /// The profile so far.
+    pub fn profile(&self) -> Profile {
+        let cpu_percent: CpuByProcess = self
+            .cpu_sums
+            .iter()
+            .map(|(name, sum, count)| (name.clone(), Some(sum / f64::from(*count))))
+            .collect();
         let measured = |histogram: &Histogram<u64>| {
             (!histogram.is_empty()).then(|| Measured {
                 samples: histogram.len(),
@@ -407,24 +430,24 @@ pub fn run(args: &ProfileArgs) -> anyhow::Result<()> {
             if !(args.seconds.is_finite() && args.seconds > 0.0) {
                 bail!("--seconds {} is not a positive duration", args.seconds);
             }
-            let mut profiler = Profiler::default();
-            listen(
-                &args.domain,
-                Duration::from_secs_f64(args.seconds),
-                &mut profiler,
-            )?;
             let socket = args
                 .socket
                 .clone()
                 .unwrap_or_else(|| default_socket_path(&args.domain));
-            let cpu = supervisor_cpu(&socket);
-            if cpu.is_empty() {
+            if supervisor_cpu(&socket).is_empty() {
                 eprintln!(
                     "no supervisor answers on {}: CPU use unknown",
                     socket.display()
                 );
             }
-            profiler.profile(&cpu)
+            let mut profiler = Profiler::default();
+            let mut listener = Listener::open(&args.domain, &socket)?;
+            let end = Instant::now() + Duration::from_secs_f64(args.seconds);
+            while Instant::now() < end {
+                listener.poll(&mut profiler)?;
+                std::thread::sleep(Listener::POLL_PERIOD);
+            }
+            profiler.profile()
         }
     };
     if args.json {
@@ -435,24 +458,13 @@ pub fn run(args: &ProfileArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Feeds `profiler` what the pipeline publishes in `domain` for `duration`.
-///
-/// # Errors
-/// The bus cannot be joined or read.
-pub fn listen(domain: &str, duration: Duration, profiler: &mut Profiler) -> anyhow::Result<()> {
-    let mut listener = Listener::open(domain)?;
-    let end = Instant::now() + duration;
-    while Instant::now() < end {
-        listener.poll(profiler)?;
-        std::thread::sleep(Listener::POLL_PERIOD);
-    }
-    Ok(())
-}
-
 /// Subscriptions to the services a profile reads, deep enough to be polled every
 /// [`Listener::POLL_PERIOD`] without losing a message.
 pub struct Listener {
     _bus: Bus,
+    /// The supervisor's control socket, asked for CPU use every [`Listener::CPU_PERIOD`].
+    socket: PathBuf,
+    next_cpu_sample: Instant,
     detections: shared_types::bus::Subscriber<Detection>,
     estimates: shared_types::bus::Subscriber<BallEstimate>,
     robot_states: shared_types::bus::Subscriber<RobotState>,
@@ -461,14 +473,18 @@ pub struct Listener {
 impl Listener {
     /// How often to poll: the robot state buffer holds 512 ms of cycles.
     pub const POLL_PERIOD: Duration = Duration::from_millis(20);
+    /// How often to sample CPU use: the supervisor measures it over windows of about a second.
+    pub const CPU_PERIOD: Duration = Duration::from_secs(1);
 
-    /// Joins `domain`.
+    /// Joins `domain`, whose supervisor answers on `socket`.
     ///
     /// # Errors
     /// The bus cannot be joined.
-    pub fn open(domain: &str) -> anyhow::Result<Self> {
+    pub fn open(domain: &str, socket: &std::path::Path) -> anyhow::Result<Self> {
         let bus = Bus::open(domain, "profile").context("joining the bus")?;
         Ok(Self {
+            socket: socket.to_owned(),
+            next_cpu_sample: Instant::now() + Self::CPU_PERIOD,
             detections: bus
                 .subscriber(&DETECTIONS, DETECTIONS.qos.subscriber_max_buffer)
                 .context("subscribing to the detections")?,
@@ -509,6 +525,10 @@ impl Listener {
         }
         while let Some(state) = self.robot_states.receive()? {
             profiler.robot_state(&state);
+        }
+        if Instant::now() >= self.next_cpu_sample {
+            self.next_cpu_sample += Self::CPU_PERIOD;
+            profiler.cpu_sample(&supervisor_cpu(&self.socket));
         }
         Ok(())
     }
@@ -558,7 +578,7 @@ pub fn profile_recording(dir: &std::path::Path) -> anyhow::Result<Profile> {
             dir.display()
         );
     }
-    Ok(profiler.profile(&[]))
+    Ok(profiler.profile())
 }
 
 #[cfg(test)]
@@ -673,7 +693,7 @@ mod tests {
             .expect("a record");
         writer.finish().expect("the recording");
         let recorded = profile_recording(&dir).expect("a profile");
-        assert_eq!(recorded, live.profile(&[]));
+        assert_eq!(recorded, live.profile());
         std::fs::remove_dir_all(&dir).expect("removing the recording");
     }
 
@@ -719,7 +739,12 @@ mod tests {
         for sample in samples() {
             sample.feed(&mut profiler);
         }
-        let profile = profiler.profile(&[("detector".to_owned(), Some(80.0))]);
+        profiler.cpu_sample(&[
+            ("detector".to_owned(), Some(70.0)),
+            ("world".to_owned(), None),
+        ]);
+        profiler.cpu_sample(&[("detector".to_owned(), Some(90.0))]);
+        let profile = profiler.profile();
         let [grabber, detector, estimator, controller] = &profile.stages[..] else {
             panic!("four stages: {profile:?}");
         };
@@ -762,7 +787,7 @@ mod tests {
         // A frame from a source that stamps nothing, and a cycle before any estimate.
         profiler.detection(&Detection::default());
         profiler.robot_state(&RobotState::default());
-        let profile = profiler.profile(&[]);
+        let profile = profiler.profile();
         assert!(profile.end_to_end.is_none());
         for stage in &profile.stages {
             assert!(stage.queueing.is_none(), "{stage:?}");

@@ -32,7 +32,7 @@ use super::lockstep::{
     CatchPointSample, DetectionTiming, ThrowRecord, ThrowSeries, ball_distance_m, fully_in_view,
     grade, record_paths, watch_pose,
 };
-use crate::profile::{CpuByProcess, Listener, Profile, Profiler, Seen, supervisor_cpu};
+use crate::profile::{Listener, Profile, Profiler, Seen};
 
 /// The launch file of the whole simulated cell, which a series fills in.
 pub const CELL_LAUNCH: &str = include_str!("../../../supervisor/launch/cell.toml");
@@ -79,7 +79,7 @@ pub struct RealtimeOptions {
 pub struct RealtimeCampaign {
     /// Every throw, in the order given.
     pub records: Vec<ThrowRecord>,
-    /// The pipeline's latency over the whole campaign; CPU use of the last series.
+    /// The pipeline's latency and each process's mean CPU use over the whole campaign.
     pub profile: Profile,
 }
 
@@ -107,14 +107,13 @@ pub fn run_campaign(
         .with_context(|| format!("creating {}", options.work_dir.display()))?;
     let mut profiler = Profiler::default();
     let mut records = Vec::with_capacity(indices.len());
-    let mut cpu = Vec::new();
     for class in ThrowClass::ALL {
         let series: Vec<&world::Throw> = throws.iter().filter(|t| t.class == class).collect();
         if series.is_empty() {
             continue;
         }
         profiler.publishers_restarted();
-        let (series_records, series_cpu) = run_series(
+        let series_records = run_series(
             scenario,
             class,
             &series,
@@ -124,14 +123,13 @@ pub fn run_campaign(
         )
         .with_context(|| format!("the series of {} throws", class.name()))?;
         records.extend(series_records);
-        cpu = series_cpu;
     }
     records.sort_by_key(|r: &ThrowRecord| indices.iter().position(|&i| i == r.index));
     // Kept when a series failed: its logs say why.
     let _ = std::fs::remove_dir_all(&options.work_dir);
     Ok(RealtimeCampaign {
         records,
-        profile: profiler.profile(&cpu),
+        profile: profiler.profile(),
     })
 }
 
@@ -171,7 +169,7 @@ fn run_series(
     options: &RealtimeOptions,
     profiler: &mut Profiler,
     on_done: &mut impl FnMut(&ThrowRecord),
-) -> anyhow::Result<(Vec<ThrowRecord>, CpuByProcess)> {
+) -> anyhow::Result<Vec<ThrowRecord>> {
     let dir = options.work_dir.join(class.name());
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     let domain = format!("eval-{}-{}", std::process::id(), class.name());
@@ -241,7 +239,7 @@ fn run_series(
     let truth = bus
         .subscriber::<CellTruth>(&TRUTH, TRUTH.qos.subscriber_max_buffer)
         .context("subscribing to the cell's truth")?;
-    let mut listener = Listener::open(&domain)?;
+    let mut listener = Listener::open(&domain, &socket)?;
 
     let log_path = dir.join("supervisor.log");
     let mut supervisor = Supervisor::start(&launch_path, &domain, &socket, &log_path)?;
@@ -393,7 +391,6 @@ fn run_series(
         }
         std::thread::sleep(Listener::POLL_PERIOD);
     }
-    let cpu = supervisor_cpu(&socket);
     supervisor.stop(&socket)?;
     let records = watched
         .into_iter()
@@ -402,7 +399,7 @@ fn run_series(
             ..w.record
         })
         .collect();
-    Ok((records, cpu))
+    Ok(records)
 }
 
 /// The launch file `text` with the given flags of the given processes set: each flag's value
