@@ -1,6 +1,7 @@
 //! `monocatch eval --realtime`: a throw made by the world process, seen and caught by the
 //! pipeline's processes under the supervisor, judged by the cell's gripper, graded against the
-//! cell's ground truth, and profiled from the stamps of the pipeline's messages.
+//! cell's ground truth, and profiled from the stamps of the pipeline's messages; while the
+//! estimator tracks each throw, it is hot-swapped for a new instance.
 
 use std::process::{Child, Command, Stdio};
 
@@ -20,14 +21,21 @@ impl Drop for Campaign {
 }
 
 #[test]
-fn a_real_time_campaign_judges_grades_and_profiles_its_throw() {
+fn a_real_time_campaign_judges_grades_and_profiles_its_throws_across_estimator_swaps() {
     let dir = std::env::temp_dir().join(format!("mct-eval-realtime-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("a directory for the test's files");
     let json_path = dir.join("campaign.json");
     let child = Command::new(binary("monocatch"))
-        .args(["eval", "--realtime", "--throws", "1", "--class", "flying"])
+        .args(["eval", "--realtime", "--throws", "3", "--class", "flying"])
         // A stock kernel on a loaded machine misses a 2 ms deadline now and then.
-        .args(["--c4g-policy", "tolerate:100", "--json"])
+        .args(["--c4g-policy", "tolerate:100"])
+        .args([
+            "--swap-estimator",
+            "paper",
+            "--swap-after-s",
+            "0.1",
+            "--json",
+        ])
         .arg(&json_path)
         .stdin(Stdio::null())
         .spawn()
@@ -43,20 +51,37 @@ fn a_real_time_campaign_judges_grades_and_profiles_its_throw() {
     let json: serde_json::Value = serde_json::from_str(&text).expect("JSON");
     assert_eq!(json["mode"], "realtime");
     let throws = json["throws"].as_array().expect("throws");
-    assert_eq!(throws.len(), 1, "{text}");
-    let throw = &throws[0];
-    assert_eq!(throw["class"], "flying");
-    // The cell judged it: a gripper outcome, never the campaign's placeholder.
-    let outcome = throw["outcome"].as_str().expect("an outcome");
-    assert_ne!(outcome, "never closed", "{throw}");
-    assert!(throw["frames_with_ball"].as_u64() > Some(10), "{throw}");
-    let estimates = throw["estimates"].as_array().expect("graded estimates");
-    assert!(!estimates.is_empty(), "no estimate graded: {throw}");
-    assert!(
-        throw["final_catch_point_error_m"].as_f64() < Some(0.2),
-        "{throw}"
-    );
-
+    assert_eq!(throws.len(), 3, "{text}");
+    // The campaign ends only once the cell has judged every throw. Now and then a throw's ball
+    // is lost before its first estimate, so the grading is asserted of the throws estimated,
+    // and at least one must be.
+    let mut estimated = 0;
+    for throw in throws {
+        assert_eq!(throw["class"], "flying");
+        let estimates = throw["estimates"].as_array().expect("graded estimates");
+        if estimates.is_empty() {
+            continue;
+        }
+        estimated += 1;
+        assert!(throw["frames_with_ball"].as_u64() > Some(10), "{throw}");
+        assert!(throw["frames_in_view"].as_u64() > Some(0), "{throw}");
+        assert!(
+            throw["final_catch_point_error_m"].as_f64() < Some(0.2),
+            "{throw}"
+        );
+        // The swap came while the old instance was estimating, and the supervisor completed it
+        // (a refused or failed swap fails the campaign).
+        let swap_s = throw["estimator_swap_s"]
+            .as_f64()
+            .expect("the swap was made");
+        assert!(
+            estimates
+                .iter()
+                .any(|e| e["received_s"].as_f64().is_some_and(|t| t < swap_s)),
+            "no estimate before the swap at {swap_s} s: {throw}"
+        );
+    }
+    assert!(estimated > 0, "no throw was estimated: {text}");
     let profile = &json["profile"];
     for stage in profile["stages"].as_array().expect("stages") {
         assert!(

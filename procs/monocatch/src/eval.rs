@@ -73,6 +73,13 @@ pub struct EvalArgs {
     /// real C4G) or `tolerate:N` (N misses in a row before one); the launch file's by default.
     #[arg(long, requires = "realtime")]
     c4g_policy: Option<String>,
+    /// With --realtime: swap the estimator for a new instance of this implementation during
+    /// each throw, as `monocatch ctl swap estimator --impl` does (the hot swap under test).
+    #[arg(long, value_name = "IMPL", requires = "realtime")]
+    swap_estimator: Option<Implementation>,
+    /// With --swap-estimator: how long after each throw's first estimate (s).
+    #[arg(long, default_value_t = 0.1)]
+    swap_after_s: f64,
     /// Also write a report to this directory (created if missing): index.html with the catch
     /// table and SVG plots of the paper's Fig. 11, 12, 14, 15 and 16.
     #[arg(long)]
@@ -240,6 +247,11 @@ fn realtime_options(args: &EvalArgs) -> anyhow::Result<realtime::RealtimeOptions
         "--interval-s {} is not a positive duration",
         args.interval_s
     );
+    anyhow::ensure!(
+        args.swap_after_s.is_finite() && args.swap_after_s >= 0.0,
+        "--swap-after-s {} is not a time after the first estimate",
+        args.swap_after_s
+    );
     let interrupted = Arc::new(AtomicBool::new(false));
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(signal, Arc::clone(&interrupted))
@@ -255,6 +267,7 @@ fn realtime_options(args: &EvalArgs) -> anyhow::Result<realtime::RealtimeOptions
             .then(|| "[paper.reliability]\nsigma_factor = inf\n".to_owned()),
         interval_s: args.interval_s,
         c4g_policy: args.c4g_policy.clone(),
+        swap_estimator: args.swap_estimator.map(|i| (i, args.swap_after_s)),
         record_series: args.report.is_some(),
         interrupted,
         work_dir: std::env::temp_dir().join(format!("monocatch-eval-{}", std::process::id())),

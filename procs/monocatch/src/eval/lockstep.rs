@@ -90,6 +90,8 @@ impl LockstepConfig {
 /// One estimate as the controller received it, graded against ground truth.
 #[derive(Debug, Clone, Copy, serde::Serialize)]
 pub struct EstimateGrade {
+    /// When it was received (s after the release).
+    pub received_s: f64,
     /// Seconds from receipt to the estimated catch time.
     pub time_to_catch_s: f64,
     /// Distance from the estimated catch point to the true ball at the estimated catch time (m).
@@ -130,6 +132,17 @@ pub struct ThrowRecord {
     pub frames_in_view: u32,
     /// Every estimate the controller received, graded.
     pub estimates: Vec<EstimateGrade>,
+    /// The longest time between two estimates received (s): how long the controller went
+    /// without a new one once they came.
+    pub longest_estimate_gap_s: Option<f64>,
+    /// When, after the release, the estimator was swapped for another instance (s): real-time
+    /// campaigns with `--swap-estimator` only.
+    pub estimator_swap_s: Option<f64>,
+    /// When the first and the latest estimate were received (ns).
+    #[serde(skip)]
+    first_estimate_nanos: Option<u64>,
+    #[serde(skip)]
+    last_estimate_nanos: Option<u64>,
     /// Every time the C4G left open mode (a safety stop): seconds after release, and why. Known
     /// in lockstep, where the campaign holds the emulator; none in real time, where the C4G
     /// tells only the robot controller.
@@ -159,6 +172,10 @@ impl ThrowRecord {
             frames_with_ball: 0,
             frames_in_view: 0,
             estimates: Vec::new(),
+            longest_estimate_gap_s: None,
+            estimator_swap_s: None,
+            first_estimate_nanos: None,
+            last_estimate_nanos: None,
             drive_offs: None,
             series: None,
         }
@@ -170,6 +187,11 @@ impl ThrowRecord {
         self.frames += 1;
         self.frames_with_ball += u32::from(detection.circle_count > 0);
         self.frames_in_view += u32::from(ball_in_view);
+    }
+
+    /// When the first estimate was received (ns), if one was.
+    pub fn first_estimate_nanos(&self) -> Option<u64> {
+        self.first_estimate_nanos
     }
 
     /// Takes the cell's judgement: the outcome, and where the ball was when the fingers closed.
@@ -745,6 +767,13 @@ pub(super) fn grade(
     release_nanos: u64,
     trajectory: &world::Trajectory,
 ) {
+    if let Some(last_nanos) = record.last_estimate_nanos {
+        let gap_s = received_nanos.saturating_sub(last_nanos) as f64 * 1e-9;
+        record.longest_estimate_gap_s =
+            Some(record.longest_estimate_gap_s.unwrap_or(0.0).max(gap_s));
+    }
+    record.first_estimate_nanos.get_or_insert(received_nanos);
+    record.last_estimate_nanos = Some(received_nanos);
     record.measurements_used = estimate.measurements_used;
     record.measurements_rejected = estimate.measurements_rejected;
     record.estimated_class = MotionClass::try_from(estimate.motion_class)
@@ -766,6 +795,7 @@ pub(super) fn grade(
         record.final_catch_point_error_m = Some(error_m);
     }
     record.estimates.push(EstimateGrade {
+        received_s: (received_nanos as i128 - release_nanos as i128) as f64 * 1e-9,
         time_to_catch_s,
         catch_point_error_m: error_m,
         is_final: estimate.is_final(),

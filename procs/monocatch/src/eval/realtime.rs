@@ -24,7 +24,7 @@ use shared_types::camera::CameraIntrinsics;
 use shared_types::clock::monotonic_nanos;
 use shared_types::messages::{CellEvent, CellTruth, Stage, ThrowOutcome};
 use shared_types::services::{CELL_EVENTS, TRUTH};
-use supervisor::control::{Request, request};
+use supervisor::control::{Request, Response, request};
 use world::cell::CellConfig;
 use world::{Scenario, ThrowClass, ThrowGenerator};
 
@@ -66,6 +66,10 @@ pub struct RealtimeOptions {
     pub interval_s: f64,
     /// The C4G emulator's deadline policy (`strict` or `tolerate:N`), if not the launch file's.
     pub c4g_policy: Option<String>,
+    /// Swap the estimator to this implementation (`monocatch ctl swap estimator --impl`) this
+    /// long after each throw's first estimate (s), while the old instance is tracking: the hot
+    /// swap under test.
+    pub swap_estimator: Option<(Implementation, f64)>,
     /// Whether each record carries its paths and detection times, for a report.
     pub record_series: bool,
     /// Set by SIGINT or SIGTERM: the series stops its cell and the campaign ends.
@@ -143,6 +147,9 @@ struct Watched<'a> {
     judged_nanos: Option<u64>,
     /// When the next point of its paths is due.
     next_path_nanos: u64,
+    /// The estimator swap asked for during it, answered on its own thread (the answer comes
+    /// once the replacement is up).
+    swap: Option<std::thread::JoinHandle<anyhow::Result<()>>>,
 }
 
 impl Watched<'_> {
@@ -291,6 +298,7 @@ fn run_series(
                     release_nanos: event.stamp_nanos,
                     judged_nanos: None,
                     next_path_nanos: event.stamp_nanos,
+                    swap: None,
                 });
             } else if let Some(w) = watched
                 .iter_mut()
@@ -373,6 +381,18 @@ fn run_series(
                 }
             }
         })?;
+        if let Some((implementation, after_s)) = options.swap_estimator {
+            let now_nanos = monotonic_nanos();
+            for w in watched.iter_mut().filter(|w| w.swap.is_none()) {
+                let Some(first_nanos) = w.record.first_estimate_nanos() else {
+                    continue;
+                };
+                if now_nanos >= first_nanos + (after_s * 1e9) as u64 {
+                    w.record.estimator_swap_s = Some(w.since_release_s(now_nanos));
+                    w.swap = Some(swap_estimator(&socket, implementation)?);
+                }
+            }
+        }
         let judged = watched.iter().filter(|w| w.judged_nanos.is_some()).count();
         for w in watched
             .iter()
@@ -391,15 +411,50 @@ fn run_series(
         }
         std::thread::sleep(Listener::POLL_PERIOD);
     }
+    for w in &mut watched {
+        if let Some(swap) = w.swap.take() {
+            swap.join()
+                .map_err(|_| anyhow::anyhow!("the swap's thread panicked"))?
+                .with_context(|| {
+                    format!("swapping the estimator during throw {}", w.throw.index)
+                })?;
+        }
+    }
     supervisor.stop(&socket)?;
     let records = watched
         .into_iter()
-        .map(|w| ThrowRecord {
-            series: w.series,
-            ..w.record
+        .map(|mut w| {
+            w.record.series = w.series;
+            w.record
         })
         .collect();
     Ok(records)
+}
+
+/// Asks the supervisor on `socket`, on a thread of its own, to swap the estimator to
+/// `implementation`.
+///
+/// # Errors
+/// The thread cannot be started.
+fn swap_estimator(
+    socket: &Path,
+    implementation: Implementation,
+) -> anyhow::Result<std::thread::JoinHandle<anyhow::Result<()>>> {
+    let socket = socket.to_owned();
+    let swap = Request::Swap {
+        name: "estimator".to_owned(),
+        implementation: implementation.name().to_owned(),
+    };
+    std::thread::Builder::new()
+        .name("swap".into())
+        .spawn(
+            move || match request(&socket, &swap, Duration::from_secs(60))? {
+                Response::Done { .. } => Ok(()),
+                Response::Error { error } => bail!("the supervisor refused: {error}"),
+                Response::Status { .. } => bail!("the supervisor answered a status"),
+            },
+        )
+        .context("starting the swap's thread")
 }
 
 /// The launch file `text` with the given flags of the given processes set: each flag's value

@@ -213,24 +213,13 @@ mod tests {
     use super::*;
 
     fn record(class: &'static str, outcome: &'static str, reachable: bool) -> ThrowRecord {
-        ThrowRecord {
-            index: 0,
-            class,
-            outcome,
-            reachable,
-            ball_in_gripper_m: None,
-            relative_speed_mps: None,
-            estimated_class: None,
-            final_catch_point_error_m: Some(0.01),
-            measurements_used: 90,
-            measurements_rejected: 10,
-            frames: 100,
-            frames_with_ball: 100,
-            frames_in_view: 100,
-            estimates: Vec::new(),
-            drive_offs: None,
-            series: None,
-        }
+        let mut record = ThrowRecord::new(0, world::ThrowClass::Flying, reachable);
+        record.class = class;
+        record.outcome = outcome;
+        record.final_catch_point_error_m = Some(0.01);
+        record.measurements_used = 90;
+        record.measurements_rejected = 10;
+        record
     }
 
     #[test]
