@@ -90,6 +90,9 @@ pub struct ControllerConfig {
     /// A detection older than this is not used for the image error (s); the prediction is.
     pub detection_fresh_secs: f64,
     /// The ball counts as lost when not detected for this long before the final estimate (s).
+    /// 0.15 s, the estimator's own `absence_ms`: a ball 5–7 m away, a few pixels across on the
+    /// floor, is missed for up to 0.11 s at a time, and the arm must not give up a throw the
+    /// estimator is still tracking.
     pub ball_lost_secs: f64,
     /// When the ball is lost or the estimates stop this close to the planned catch time (s),
     /// the last plan becomes final instead of the arm stopping. 0.3 s: the detector follows
@@ -118,7 +121,10 @@ pub struct ControllerConfig {
     /// Height of the floor (m).
     pub floor_height_m: f64,
     /// Height of the camera's origin above the floor when waiting for a rolling ball (m): the
-    /// safety height of V-D, with the open fingers reaching down to the floor line.
+    /// safety height of V-D. The grasp centre lies on the level optical axis, and the fingers,
+    /// closing across it, hold a ball whose centre is within half their width (±2.5 cm) of it:
+    /// 0.05 puts the axis 7.5 mm above the centre of the 8.5 cm ball and keeps the 4.5 cm
+    /// housing around the axis 5 mm off the floor.
     pub rolling_camera_height_m: f64,
     /// How long the arm rests at the end of a throw before it returns to the ready pose (s).
     pub return_after_secs: f64,
@@ -159,7 +165,7 @@ impl Default for ControllerConfig {
             prior_ball_position_m: [6.5, 0.0, 1.6],
             prior_ball_velocity_mps: [-6.5, 0.0, 2.5],
             detection_fresh_secs: 0.02,
-            ball_lost_secs: 0.1,
+            ball_lost_secs: 0.15,
             commit_horizon_secs: 0.3,
             estimate_timeout_secs: 0.1,
             first_estimate_timeout_secs: 1.0,
@@ -170,7 +176,7 @@ impl Default for ControllerConfig {
             follow_through_secs: 0.3,
             follow_through_max_distance_m: 0.3,
             floor_height_m: 0.0,
-            rolling_camera_height_m: 0.12,
+            rolling_camera_height_m: 0.05,
             return_after_secs: 0.5,
             ready_joints: None,
             flight: FlightConfig::default(),

@@ -173,6 +173,8 @@ struct Throw {
     last_estimate_secs: Option<f64>,
     /// The optical axis of the catch the current path was planned for.
     planned_axis: Option<Vector3<f64>>,
+    /// Whether that catch is of a rolling ball (V-D).
+    planned_rolling: bool,
     catch: Option<CatchPlan>,
     /// `t₀` of the estimates of this throw (CLOCK_MONOTONIC ns).
     t0_nanos: Option<u64>,
@@ -672,6 +674,7 @@ impl Controller {
             {
                 self.reference = Reference::Replanned(path);
                 self.throw.planned_axis = Some(optical_axis);
+                self.throw.planned_rolling = rolling;
                 if self.phase == Phase::Baseline {
                     self.phase = Phase::Tracking;
                 }
@@ -735,7 +738,15 @@ impl Controller {
                     .throw
                     .last_detection_secs
                     .is_none_or(|seen| t - seen > self.config.detection_fresh_secs);
+                // A rolling ball keeps to the path fitted on the floor, and the camera coming
+                // down to its safety height loses it from the narrow image some 0.5 s before
+                // the catch, before it levels and sees the ball coming again (V-D): its last
+                // plan becomes final at any horizon.
+                let rolling = self.planned_catch().filter(|_| self.throw.planned_rolling);
                 if let (true, Some(plan)) = (unseen || estimates_stopped, committed) {
+                    self.throw.catch = Some(plan);
+                    self.phase = Phase::Catching;
+                } else if let (true, Some(plan)) = (lost || estimates_stopped, rolling) {
                     self.throw.catch = Some(plan);
                     self.phase = Phase::Catching;
                 } else if lost {

@@ -137,3 +137,61 @@ fn the_estimate_of_a_finished_throw_does_not_steer_the_next() {
     let new = estimate(0, cell.now);
     assert_eq!(cell.run(1, true, Some(&new)), Phase::Tracking);
 }
+
+/// A rolling ball (V-D) on the floor towards the arm: its catch point on the goal line, the
+/// ball's centre a radius (8.5 cm ball) above the floor.
+fn rolling_estimate(sequence: u64, t0_nanos: u64) -> BallEstimate {
+    BallEstimate {
+        catch_point_in_world_m: [0.8, 0.2, 0.0425],
+        catch_time_nanos: t0_nanos + 1_200_000_000,
+        ball_velocity_at_catch_mps: [-3.0, 0.1, 0.0],
+        motion_class: 3,
+        ..estimate(sequence, t0_nanos)
+    }
+}
+
+#[test]
+fn a_rolling_ball_lost_from_view_is_still_awaited_between_the_fingers_on_the_floor() {
+    // The gripper's fingers are 5 cm wide across the closing direction: on a level optical
+    // axis they hold a ball whose centre is within 2.5 cm of the axis' height.
+    const HALF_FINGER_WIDTH_M: f64 = 0.025;
+    let mut cell = Cell::new();
+    let t0 = cell.now;
+    cell.run(FRAME_CYCLES, true, None);
+    let rolling = rolling_estimate(3, t0);
+    assert_eq!(cell.run(20, true, Some(&rolling)), Phase::Tracking);
+    // Coming down to the floor, the camera loses the ball 0.9 s before the catch.
+    assert_eq!(cell.run(150, false, Some(&rolling)), Phase::Catching);
+    let catch_nanos = rolling.catch_time_nanos;
+    let mut at_catch = None;
+    while cell.now <= catch_nanos {
+        let command = cell
+            .sut
+            .step(cell.now, &cell.measured, Some(&rolling), None);
+        cell.measured = MeasuredJoints {
+            positions: command.joints.positions,
+            velocities: command.joints.velocities,
+        };
+        at_catch = Some(command.desired_camera_position);
+        cell.now += CYCLE_NANOS;
+    }
+    let camera = at_catch.expect("cycles up to the catch");
+    let ball_centre_z = rolling.catch_point_in_world_m[2];
+    assert!(
+        (camera.z - ball_centre_z).abs() <= HALF_FINGER_WIDTH_M,
+        "camera axis at {} m, ball centre at {ball_centre_z} m",
+        camera.z
+    );
+    // The camera origin waits behind the catch point, on the ball's line.
+    assert!((camera.y - 0.2).abs() < 0.01, "camera y {}", camera.y);
+    assert!(camera.x < 0.8, "camera x {}", camera.x);
+
+    // A flying ball lost as far from its catch is given up.
+    let mut cell = Cell::new();
+    let t0 = cell.now;
+    cell.run(FRAME_CYCLES, true, None);
+    let flying = estimate(3, t0);
+    assert_eq!(cell.run(20, true, Some(&flying)), Phase::Tracking);
+    let phase = cell.run(150, false, Some(&flying));
+    assert!(matches!(phase, Phase::Stopping(_)), "{phase:?}");
+}
