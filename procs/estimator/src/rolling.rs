@@ -9,6 +9,9 @@
 //! The timing is "determined by the timing of the measurement on the parabolic path": the x of
 //! `p_cur,k` against `t_k` is fitted with `x(t) = x₀ + ẋ₀·t + ½·ẍ·t²` (constant deceleration),
 //! which places the ball on the path at any time and gives the time it crosses the goal line.
+//! The fit takes the latest `timing_window_secs` of the measurements only: a released ball first
+//! slides, braked by friction several times harder than the rolling resistance that follows, and
+//! one deceleration through both predicts the ball at the goal line tens of milliseconds late.
 //!
 //! The hypothesis' residual is the RMS of `‖ŝ_k − s_k‖`, `ŝ_k` the projection of the ball placed
 //! on the path *at* `t_k`. The paper projects `p_cur,k` itself, which tests the path's shape
@@ -32,6 +35,9 @@ pub struct RollingConfig {
     pub region_y_m: [f64; 2],
     /// Fewest intersections to fit a parabola and its timing through.
     pub min_points: usize,
+    /// The timing is fitted to the measurements of this last stretch of the throw (s), all of
+    /// them while fewer than `min_points` lie in it.
+    pub timing_window_secs: f64,
 }
 
 impl Default for RollingConfig {
@@ -40,6 +46,7 @@ impl Default for RollingConfig {
             region_x_m: [0.0, 9.0],
             region_y_m: [-3.0, 3.0],
             min_points: 10,
+            timing_window_secs: 0.4,
         }
     }
 }
@@ -217,8 +224,17 @@ pub fn fit_rolling(
             x
         })
         .collect();
-    let times = DMatrix::from_fn(n, 3, |k, j| used[k].time_secs.powi(j as i32));
-    let along = DVector::from_column_slice(&closest_x);
+    // The measurements are in time order: the window is a tail of them.
+    let recent_from_secs = used[n - 1].time_secs - config.timing_window_secs;
+    let first = used
+        .iter()
+        .position(|m| m.time_secs >= recent_from_secs)
+        .filter(|first| n - first >= need)
+        .unwrap_or(0);
+    let times = DMatrix::from_fn(n - first, 3, |k, j| {
+        used[first + k].time_secs.powi(j as i32)
+    });
+    let along = DVector::from_column_slice(&closest_x[first..]);
     let timing = least_squares(times, &along).ok_or(RollingError::Degenerate)?;
     fit.timing = [timing[0], timing[1], 2.0 * timing[2]];
     let sum_sq: f64 = used.iter().map(|m| fit.residual_norm(m).powi(2)).sum();

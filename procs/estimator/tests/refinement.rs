@@ -242,3 +242,62 @@ fn a_flying_ball_is_never_fitted_as_rolling_because_its_rays_miss_the_floor() {
         .count();
     assert!(off as f64 > PaperConfig::default().max_off_floor_fraction * ms.len() as f64);
 }
+
+#[test]
+fn a_ball_that_slides_before_it_rolls_is_timed_at_the_goal_line_on_its_rolling_alone() {
+    use estimator::measurement::Measurement;
+    use estimator::rolling::{RollingConfig, fit_rolling};
+    use nalgebra::Point3;
+    // Released at 5 m/s without spin, the ball slides, braked at 4 m/s² by friction, for
+    // 0.25 s; it then rolls on, braked at 0.3 m/s², along y = 0.1 m.
+    let (x0, v0, sliding_mps2, slide_secs, rolling_mps2) = (6.5, 5.0, 4.0, 0.25, 0.3);
+    let x_at = |t: f64| {
+        let s = t.min(slide_secs);
+        let x = x0 - v0 * s + 0.5 * sliding_mps2 * s * s;
+        let r = (t - slide_secs).max(0.0);
+        x - (v0 - sliding_mps2 * slide_secs) * r + 0.5 * rolling_mps2 * r * r
+    };
+    let height_m = common::model().contact_height_m();
+    let ball = |t: f64| Point3::new(x_at(t), 0.1, height_m);
+    // The true crossing of the goal line, by bisection on the monotonic x(t).
+    let (mut lo, mut hi) = (0.0, 3.0);
+    for _ in 0..60 {
+        let mid = 0.5 * (lo + hi);
+        if x_at(mid) > common::GOAL_X_M {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    let crossing_secs = 0.5 * (lo + hi);
+    // Seen until 0.5 s before the crossing, as a camera coming down to the floor loses it.
+    let ms: Vec<Measurement> = (0..)
+        .map(|k| f64::from(k) / common::FRAME_RATE_HZ)
+        .take_while(|t| *t <= crossing_secs - 0.5)
+        .map(|t| {
+            let world_from_camera = common::look_at(common::camera_centre(t), ball(t));
+            Measurement {
+                time_secs: t,
+                image_xy: common::exact_image(&world_from_camera, &ball(t)),
+                radius_px: None,
+                world_from_camera,
+            }
+        })
+        .collect();
+    let active = vec![true; ms.len()];
+    let config = RollingConfig::default();
+    let fit = fit_rolling(&ms, &active, height_m, &config).unwrap();
+    let predicted = fit.goal_crossing_secs(common::GOAL_X_M, 0.0).unwrap();
+    assert!(
+        (predicted - crossing_secs).abs() < 0.003,
+        "predicted {predicted} s, true {crossing_secs} s"
+    );
+    // One deceleration through the slide and the roll arrives tens of milliseconds late.
+    let whole = RollingConfig {
+        timing_window_secs: f64::INFINITY,
+        ..config
+    };
+    let fit = fit_rolling(&ms, &active, height_m, &whole).unwrap();
+    let predicted = fit.goal_crossing_secs(common::GOAL_X_M, 0.0).unwrap();
+    assert!(predicted - crossing_secs > 0.01, "{predicted} s");
+}
