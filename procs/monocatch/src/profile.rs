@@ -665,12 +665,28 @@ mod tests {
         samples
     }
 
+    /// A recording in a fresh directory named after `test`.
+    fn new_recording(test: &str) -> (std::path::PathBuf, recorder::Writer) {
+        let dir = std::env::temp_dir().join(format!("{test}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let writer =
+            recorder::Writer::create(&dir, recorder::WriterOptions::default()).expect("a writer");
+        (dir, writer)
+    }
+
+    fn append_cell_event(writer: &mut recorder::Writer) {
+        writer
+            .append(
+                ServiceId::CellEvents,
+                5_000,
+                &[message_bytes(&CellEvent::default())],
+            )
+            .expect("a record");
+    }
+
     #[test]
     fn a_recording_is_profiled_as_its_messages_were_live() {
-        let dir = std::env::temp_dir().join(format!("profile-recording-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        let mut writer =
-            recorder::Writer::create(&dir, recorder::WriterOptions::default()).expect("a writer");
+        let (dir, mut writer) = new_recording("profile-recording");
         let mut live = Profiler::default();
         for (k, sample) in samples().iter().enumerate() {
             sample.feed(&mut live);
@@ -684,13 +700,7 @@ mod tests {
                 .expect("a record");
         }
         // Records of services a profile does not read are passed over.
-        writer
-            .append(
-                ServiceId::CellEvents,
-                5_000,
-                &[message_bytes(&CellEvent::default())],
-            )
-            .expect("a record");
+        append_cell_event(&mut writer);
         writer.finish().expect("the recording");
         let recorded = profile_recording(&dir).expect("a profile");
         assert_eq!(recorded, live.profile());
@@ -699,17 +709,8 @@ mod tests {
 
     #[test]
     fn a_recording_without_stamped_messages_is_refused_by_name() {
-        let dir = std::env::temp_dir().join(format!("profile-empty-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        let mut writer =
-            recorder::Writer::create(&dir, recorder::WriterOptions::default()).expect("a writer");
-        writer
-            .append(
-                ServiceId::CellEvents,
-                5_000,
-                &[message_bytes(&CellEvent::default())],
-            )
-            .expect("a record");
+        let (dir, mut writer) = new_recording("profile-empty");
+        append_cell_event(&mut writer);
         writer.finish().expect("the recording");
         let error = profile_recording(&dir).unwrap_err().to_string();
         assert!(
