@@ -156,10 +156,6 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         .jobs
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, usize::from))
         .max(1);
-    let progress = ProgressBar::new(0).with_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} throws, {msg} [{elapsed} < {eta}]")
-            .context("the progress bar's template")?,
-    );
     let indices = if args.each_class {
         let mut indices = Vec::new();
         for class in ThrowClass::ALL {
@@ -179,7 +175,10 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
             args.class.map(ClassArg::class),
         )?
     };
-    progress.set_length(indices.len() as u64);
+    let progress = ProgressBar::new(indices.len() as u64).with_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} throws, {msg} [{elapsed} < {eta}]")
+            .context("the progress bar's template")?,
+    );
     let on_done = |r: &ThrowRecord| {
         progress.inc(1);
         progress.set_message(format!("throw {} {}", r.index, r.outcome));

@@ -144,9 +144,9 @@ pub struct Profile {
     pub end_to_end: Option<Measured>,
     /// Losses per service: frames (numbers of the frames detected), estimates, robot states.
     pub services: Vec<ServiceCount>,
-    /// CPU use of the processes that are not pipeline stages (the simulated cell), from the
-    /// supervisor.
-    pub other_cpu_percent: CpuByProcess,
+    /// Mean CPU use (%) of the processes that are not pipeline stages (the simulated cell),
+    /// from the supervisor.
+    pub other_cpu_percent: Vec<(String, f64)>,
 }
 
 /// A stage's two histograms.
@@ -294,10 +294,10 @@ impl Profiler {
 
     /// The profile so far.
     pub fn profile(&self) -> Profile {
-        let cpu_percent: CpuByProcess = self
+        let cpu_percent: Vec<(String, f64)> = self
             .cpu_sums
             .iter()
-            .map(|(name, sum, count)| (name.clone(), Some(sum / f64::from(*count))))
+            .map(|(name, sum, count)| (name.clone(), sum / f64::from(*count)))
             .collect();
         let measured = |histogram: &Histogram<u64>| {
             (!histogram.is_empty()).then(|| Measured {
@@ -315,7 +315,7 @@ impl Profiler {
             cpu_percent
                 .iter()
                 .find(|(name, _)| name == process)
-                .and_then(|(_, cpu)| *cpu)
+                .map(|(_, cpu)| *cpu)
         };
         Profile {
             stages: Stage::ALL
@@ -391,7 +391,7 @@ impl fmt::Display for Profile {
             cell(&self.end_to_end)
         )?;
         for (process, cpu_percent) in &self.other_cpu_percent {
-            writeln!(f, "{process:<11} CPU {} %", cpu(*cpu_percent))?;
+            writeln!(f, "{process:<11} CPU {cpu_percent:.1} %")?;
         }
         for service in &self.services {
             let c = service.count;
@@ -441,7 +441,8 @@ pub fn run(args: &ProfileArgs) -> anyhow::Result<()> {
                 );
             }
             let mut profiler = Profiler::default();
-            let mut listener = Listener::open(&args.domain, &socket)?;
+            let bus = Bus::open(&args.domain, "profile").context("joining the bus")?;
+            let mut listener = Listener::open(&bus, &socket)?;
             let end = Instant::now() + Duration::from_secs_f64(args.seconds);
             while Instant::now() < end {
                 listener.poll(&mut profiler)?;
@@ -461,7 +462,6 @@ pub fn run(args: &ProfileArgs) -> anyhow::Result<()> {
 /// Subscriptions to the services a profile reads, deep enough to be polled every
 /// [`Listener::POLL_PERIOD`] without losing a message.
 pub struct Listener {
-    _bus: Bus,
     /// The supervisor's control socket, asked for CPU use every [`Listener::CPU_PERIOD`].
     socket: PathBuf,
     next_cpu_sample: Instant,
@@ -476,12 +476,11 @@ impl Listener {
     /// How often to sample CPU use: the supervisor measures it over windows of about a second.
     pub const CPU_PERIOD: Duration = Duration::from_secs(1);
 
-    /// Joins `domain`, whose supervisor answers on `socket`.
+    /// Subscribes on `bus`, whose cell's supervisor answers on `socket`.
     ///
     /// # Errors
-    /// The bus cannot be joined.
-    pub fn open(domain: &str, socket: &std::path::Path) -> anyhow::Result<Self> {
-        let bus = Bus::open(domain, "profile").context("joining the bus")?;
+    /// A service cannot be subscribed to.
+    pub fn open(bus: &Bus, socket: &std::path::Path) -> anyhow::Result<Self> {
         Ok(Self {
             socket: socket.to_owned(),
             next_cpu_sample: Instant::now() + Self::CPU_PERIOD,
@@ -494,7 +493,6 @@ impl Listener {
             robot_states: bus
                 .subscriber(&ROBOT_STATE, ROBOT_STATE.qos.subscriber_max_buffer)
                 .context("subscribing to the robot state")?,
-            _bus: bus,
         })
     }
 

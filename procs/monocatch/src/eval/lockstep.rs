@@ -37,6 +37,10 @@ const CYCLE_NANOS: u64 = 2_000_000;
 const START_NANOS: u64 = 1_000_000_000;
 /// C4G cycles between two samples of a throw's paths: 10 ms resolves a bounce to a few cm.
 const SERIES_EVERY_CYCLES: u64 = 5;
+/// Time between two samples of a throw's paths (ns).
+pub(super) const PATH_EVERY_NANOS: u64 = SERIES_EVERY_CYCLES * CYCLE_NANOS;
+/// How long a throw is followed after the gripper's judgement (ns): the follow-through and rest.
+pub(super) const AFTER_OUTCOME_NANOS: u64 = 600_000_000;
 /// Time step of the predicted path of [`ThrowSeries`] (s).
 const PREDICTION_STEP_S: f64 = 0.005;
 
@@ -81,7 +85,7 @@ impl LockstepConfig {
             detection_latency_nanos: 1_000_000,
             estimation_latency_nanos: 1_000_000,
             settle_nanos: 400_000_000,
-            after_outcome_nanos: 600_000_000,
+            after_outcome_nanos: AFTER_OUTCOME_NANOS,
             record_series: false,
         }
     }
@@ -271,10 +275,9 @@ impl CatchPointSample {
     /// The catch point of `estimate`, received at `received_nanos`, of a throw released at
     /// `release_nanos`.
     pub fn of(estimate: &BallEstimate, received_nanos: u64, release_nanos: u64) -> Self {
-        let since_release_s = |nanos: u64| (nanos as i128 - release_nanos as i128) as f64 * 1e-9;
         Self {
-            received_s: since_release_s(received_nanos),
-            catch_time_s: since_release_s(estimate.catch_time_nanos),
+            received_s: seconds_after(release_nanos, received_nanos),
+            catch_time_s: seconds_after(release_nanos, estimate.catch_time_nanos),
             catch_point_in_world_m: estimate.catch_point_in_world_m,
             measurements_used: estimate.measurements_used,
             is_final: estimate.is_final(),
@@ -359,7 +362,7 @@ pub fn run_throw(
     controller_config.ready_joints = Some(ready_joints.into());
     let mut cell = Cell::new(scenario.clone(), cell_config).context("building the cell")?;
     let release_nanos = START_NANOS + config.settle_nanos;
-    let since_release_s = |nanos: u64| (nanos as i128 - release_nanos as i128) as f64 * 1e-9;
+    let since_release_s = |nanos: u64| seconds_after(release_nanos, nanos);
     cell.begin_throw(index, release_nanos)
         .with_context(|| format!("throw {index}"))?;
     let (throw, _) = cell.current_throw().context("the throw just begun")?;
@@ -549,10 +552,7 @@ pub fn run_throw(
             detection.processing_nanos = config.detection_latency_nanos;
             detection.trace.mark_emitted(Stage::Detector, due);
             if request.exposure_start_nanos >= release_nanos && judged.is_none() {
-                let in_view = window
-                    .get(window.len() / 2)
-                    .is_some_and(|s| fully_in_view(&camera, s));
-                record.count_frame(&detection, in_view);
+                record.count_frame(&detection, ball_in_view(&camera, &window));
             }
             // Also the frame whose exposure the release falls in: the first full-frame
             // detection is often made on it. The distance is the ball's from the middle of the
@@ -560,10 +560,7 @@ pub fn run_throw(
             if let Some(series) = series.as_mut()
                 && request.exposure_end_nanos >= release_nanos
                 && judged.is_none()
-                && let Some(distance_m) = window
-                    .iter()
-                    .skip(window.len() / 2)
-                    .find_map(ball_distance_m)
+                && let Some(distance_m) = ball_distance_m(&window)
             {
                 series
                     .detections
@@ -624,8 +621,10 @@ pub fn run_throw(
             .drive_offs()
             .iter()
             .map(|d| {
-                let after_release_s = (d.at_nanos as i128 - release_nanos as i128) as f64 * 1e-9;
-                (after_release_s, d.reason.to_string())
+                (
+                    seconds_after(release_nanos, d.at_nanos),
+                    d.reason.to_string(),
+                )
             })
             .collect(),
     );
@@ -731,8 +730,29 @@ fn predicted_path(
         .collect()
 }
 
+/// From `from_nanos` to `to_nanos` (s), negative when `to_nanos` is earlier.
+pub(super) fn seconds_after(from_nanos: u64, to_nanos: u64) -> f64 {
+    (to_nanos as i128 - from_nanos as i128) as f64 * 1e-9
+}
+
+/// From the camera to the ball over an exposure's truth samples (m): the first sample from the
+/// middle of the exposure on with the ball in front of the camera.
+pub(super) fn ball_distance_m(exposure: &[SceneSample]) -> Option<f64> {
+    exposure
+        .iter()
+        .skip(exposure.len() / 2)
+        .find_map(sample_ball_distance_m)
+}
+
+/// Whether the whole ball is in the image at the middle of an exposure's truth samples.
+pub(super) fn ball_in_view(camera: &CameraIntrinsics, exposure: &[SceneSample]) -> bool {
+    exposure
+        .get(exposure.len() / 2)
+        .is_some_and(|s| fully_in_view(camera, s))
+}
+
 /// From the camera to the ball of a sample (m), if the ball is in front of it.
-pub(super) fn ball_distance_m(sample: &SceneSample) -> Option<f64> {
+fn sample_ball_distance_m(sample: &SceneSample) -> Option<f64> {
     let ball = sample.ball?;
     let in_camera = sample
         .world_from_camera
@@ -741,7 +761,7 @@ pub(super) fn ball_distance_m(sample: &SceneSample) -> Option<f64> {
 }
 
 /// Whether the whole ball of a sample is in the image, in front of the camera.
-pub(super) fn fully_in_view(camera: &CameraIntrinsics, sample: &SceneSample) -> bool {
+fn fully_in_view(camera: &CameraIntrinsics, sample: &SceneSample) -> bool {
     let Some(ball) = sample.ball else {
         return false;
     };
@@ -782,20 +802,19 @@ pub(super) fn grade(
     if !estimate.has_catch_point() {
         return;
     }
-    let since_release_s = (estimate.catch_time_nanos as i128 - release_nanos as i128) as f64 * 1e-9;
-    let Ok(truth) = trajectory.sample(since_release_s) else {
+    let Ok(truth) = trajectory.sample(seconds_after(release_nanos, estimate.catch_time_nanos))
+    else {
         return;
     };
     let estimated = Point3::from(estimate.catch_point_in_world_m);
     let error_m = (estimated.coords - truth.position_in_world).norm();
-    let time_to_catch_s =
-        (estimate.catch_time_nanos as i128 - received_nanos as i128) as f64 * 1e-9;
+    let time_to_catch_s = seconds_after(received_nanos, estimate.catch_time_nanos);
     // The final estimate's error, or the latest one's while there is none.
     if estimate.is_final() || !record.estimates.iter().any(|g| g.is_final) {
         record.final_catch_point_error_m = Some(error_m);
     }
     record.estimates.push(EstimateGrade {
-        received_s: (received_nanos as i128 - release_nanos as i128) as f64 * 1e-9,
+        received_s: seconds_after(release_nanos, received_nanos),
         time_to_catch_s,
         catch_point_error_m: error_m,
         is_final: estimate.is_final(),

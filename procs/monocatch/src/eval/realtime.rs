@@ -29,8 +29,8 @@ use world::cell::CellConfig;
 use world::{Scenario, ThrowClass, ThrowGenerator};
 
 use super::lockstep::{
-    CatchPointSample, DetectionTiming, ThrowRecord, ThrowSeries, ball_distance_m, fully_in_view,
-    grade, record_paths, watch_pose,
+    AFTER_OUTCOME_NANOS, CatchPointSample, DetectionTiming, PATH_EVERY_NANOS, ThrowRecord,
+    ThrowSeries, ball_distance_m, ball_in_view, grade, record_paths, seconds_after, watch_pose,
 };
 use crate::profile::{Listener, Profile, Profiler, Seen};
 
@@ -42,10 +42,6 @@ pub const CELL_LAUNCH: &str = include_str!("../../../supervisor/launch/cell.toml
 const FIRST_RELEASE_S: f64 = 6.0;
 /// How long a series may take beyond its releases before it counts as hung (s).
 const SERIES_GRACE_S: f64 = 60.0;
-/// How long the paths go on after the judgement (ns): the follow-through, as in lockstep.
-const AFTER_OUTCOME_NANOS: u64 = 600_000_000;
-/// Time between two points of a throw's paths (ns), as in lockstep.
-const PATH_EVERY_NANOS: u64 = 10_000_000;
 /// Truth samples kept to grade the frames: a second of the cell's 4 kHz steps, far more than a
 /// detection's delay.
 const TRUTH_RING: usize = 4096;
@@ -67,8 +63,8 @@ pub struct RealtimeOptions {
     /// The C4G emulator's deadline policy (`strict` or `tolerate:N`), if not the launch file's.
     pub c4g_policy: Option<String>,
     /// Swap the estimator to this implementation (`monocatch ctl swap estimator --impl`) this
-    /// long after each throw's first estimate (s), while the old instance is tracking: the hot
-    /// swap under test.
+    /// long after each throw's first estimate (s): the hot swap under test. A throw judged
+    /// sooner than that after its first estimate is swapped after its judgement.
     pub swap_estimator: Option<(Implementation, f64)>,
     /// Whether each record carries its paths and detection times, for a report.
     pub record_series: bool,
@@ -141,8 +137,6 @@ pub fn run_campaign(
 struct Watched<'a> {
     throw: &'a world::Throw,
     record: ThrowRecord,
-    /// Its paths and detection times, for a report.
-    series: Option<ThrowSeries>,
     release_nanos: u64,
     judged_nanos: Option<u64>,
     /// When the next point of its paths is due.
@@ -163,7 +157,7 @@ impl Watched<'_> {
     }
 
     fn since_release_s(&self, nanos: u64) -> f64 {
-        (nanos as i128 - self.release_nanos as i128) as f64 * 1e-9
+        seconds_after(self.release_nanos, nanos)
     }
 }
 
@@ -246,7 +240,7 @@ fn run_series(
     let truth = bus
         .subscriber::<CellTruth>(&TRUTH, TRUTH.qos.subscriber_max_buffer)
         .context("subscribing to the cell's truth")?;
-    let mut listener = Listener::open(&domain, &socket)?;
+    let mut listener = Listener::open(&bus, &socket)?;
 
     let log_path = dir.join("supervisor.log");
     let mut supervisor = Supervisor::start(&launch_path, &domain, &socket, &log_path)?;
@@ -291,10 +285,12 @@ fn run_series(
                     .iter()
                     .find(|t| t.index == event.throw_index)
                     .with_context(|| format!("the cell released throw {}", event.throw_index))?;
+                let mut record =
+                    ThrowRecord::new(throw.index, class, throw.passes_through_workspace());
+                record.series = options.record_series.then(ThrowSeries::default);
                 watched.push(Watched {
                     throw,
-                    record: ThrowRecord::new(throw.index, class, throw.passes_through_workspace()),
-                    series: options.record_series.then(ThrowSeries::default),
+                    record,
                     release_nanos: event.stamp_nanos,
                     judged_nanos: None,
                     next_path_nanos: event.stamp_nanos,
@@ -307,7 +303,7 @@ fn run_series(
                 w.judged_nanos = Some(event.stamp_nanos);
                 w.record.judged(&event)?;
                 let judged_s = w.since_release_s(event.stamp_nanos);
-                if let Some(series) = &mut w.series {
+                if let Some(series) = &mut w.record.series {
                     series.judged_s = Some(judged_s);
                 }
             }
@@ -320,7 +316,7 @@ fn run_series(
                 w.next_path_nanos = stamp_nanos + PATH_EVERY_NANOS;
                 let in_flight = w.covers(stamp_nanos, 0);
                 let time_s = w.since_release_s(stamp_nanos);
-                if let Some(series) = &mut w.series {
+                if let Some(series) = &mut w.record.series {
                     record_paths(series, &sample, time_s, grasp_offset_m, None, in_flight);
                 }
             }
@@ -341,15 +337,11 @@ fn run_series(
                     detection.exposure_end_nanos,
                     &mut window,
                 );
-                let middle = exposure.ok().and_then(|()| window.get(window.len() / 2));
-                w.record
-                    .count_frame(detection, middle.is_some_and(|s| fully_in_view(&camera, s)));
-                if let Some(series) = &mut w.series
+                let in_view = exposure.is_ok() && ball_in_view(&camera, &window);
+                w.record.count_frame(detection, in_view);
+                if let Some(series) = &mut w.record.series
                     && exposure.is_ok()
-                    && let Some(distance_m) = window
-                        .iter()
-                        .skip(window.len() / 2)
-                        .find_map(ball_distance_m)
+                    && let Some(distance_m) = ball_distance_m(&window)
                 {
                     let detect_s = detection.processing_nanos as f64 * 1e-9;
                     series
@@ -370,7 +362,7 @@ fn run_series(
                     w.release_nanos,
                     &w.throw.trajectory,
                 );
-                if let Some(series) = &mut w.series
+                if let Some(series) = &mut w.record.series
                     && estimate.has_catch_point()
                 {
                     series.catch_points.push(CatchPointSample::of(
@@ -421,14 +413,7 @@ fn run_series(
         }
     }
     supervisor.stop(&socket)?;
-    let records = watched
-        .into_iter()
-        .map(|mut w| {
-            w.record.series = w.series;
-            w.record
-        })
-        .collect();
-    Ok(records)
+    Ok(watched.into_iter().map(|w| w.record).collect())
 }
 
 /// Asks the supervisor on `socket`, on a thread of its own, to swap the estimator to
