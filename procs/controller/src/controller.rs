@@ -17,6 +17,17 @@
 //! diameter when its centre reaches the grasp centre, between the fingers; the ball then stops
 //! on the palm and the fingers finish closing around it.
 //!
+//! **A catch after a bounce.** Up to the bounce the rotation keeps the falling ball in the image,
+//! so when the ball lands the camera looks steeply down and still turns down at its angular
+//! limit (41° and 4 rad/s in the closed-loop test), while the tangent of the rising ball at the
+//! catch, V-E's axis, is shallow (17°): no wrist reverses that in the 0.3 s left, and with the
+//! path still moving at 1.3 m/s the arm saturated and the grasp centre missed by 9 cm. So for a
+//! bouncing ball the axis faces the bounce point instead — the chord of the rising arc, about
+//! the direction the camera already looks in at the bounce, along which the ball then comes at
+//! it (22° off the tangent in the test) — and the path comes to rest at the catch pose by the
+//! bounce, leaving the arm's accelerations to the last alignment; after the bounce it comes to
+//! rest by the catch time. The gripper then meets the ball at rest: no follow-through.
+//!
 //! **A sequence of throws.** Once `Done`, or stopped for any reason but a requested one, the arm
 //! rests for `return_after_secs` (holding a caught ball), then [`Phase::Returning`] brings it back
 //! in joint space to the ready pose (the joints of the first cycle, or `ready_joints`) within its
@@ -50,7 +61,7 @@
 //! feed-forward: the joints are commanded within `joint_acceleration_share` of their limits and
 //! the track within `max_track_acceleration_mps2`, and a stop brakes at half of those.
 
-use crate::ball::{BallOrigin, BallPredictor, PredictedBall};
+use crate::ball::{BallOrigin, BallPredictor, PredictedBall, bounce_before_catch};
 use crate::bearing::BearingTracker;
 use crate::config::{ControllerConfig, ControllerConfigError};
 use crate::limits::{CommandLimiter, JointCommand};
@@ -173,6 +184,9 @@ struct Throw {
     last_estimate_secs: Option<f64>,
     /// The optical axis of the catch the current path was planned for.
     planned_axis: Option<Vector3<f64>>,
+    /// The catch time of that catch (s): the path's end, or after it when the path comes to rest
+    /// at its catch pose before a bounce.
+    planned_catch_secs: f64,
     /// Whether that catch is of a rolling ball (V-D).
     planned_rolling: bool,
     catch: Option<CatchPlan>,
@@ -642,7 +656,14 @@ impl Controller {
         let catch_point = Vector3::from(estimate.catch_point_in_world_m);
         let ball_velocity = Vector3::from(estimate.ball_velocity_at_catch_mps);
         let end_secs = self.secs(estimate.catch_time_nanos);
-        let (optical_axis, target, velocity) = if rolling {
+        // A contact before `t₀` is not this throw's: the arc goes back to the thrower, and the
+        // catch is on the first flight, whatever the class says.
+        let t0_secs = self.secs(estimate.t0_nanos);
+        let bounce = (MotionClass::try_from(estimate.motion_class) == Ok(MotionClass::Bouncing))
+            .then(|| bounce_before_catch(&catch_point, &ball_velocity, self.predictor.model()))
+            .flatten()
+            .filter(|bounce| end_secs - bounce.before_catch_secs > t0_secs);
+        let (optical_axis, target, velocity, arrival_secs) = if rolling {
             // V-D: optical axis parallel to the floor, facing the incoming ball, the camera at
             // its safety height.
             let horizontal = Vector3::new(-ball_velocity.x, -ball_velocity.y, 0.0);
@@ -650,17 +671,39 @@ impl Controller {
             let mut target = catch_point - axis * self.config.grasp_offset_m;
             target.z = self.config.floor_height_m + self.config.rolling_camera_height_m;
             let velocity = Vector3::new(ball_velocity.x, ball_velocity.y, 0.0);
-            (axis, target, velocity)
+            (axis, target, velocity, end_secs)
         } else {
             // V-E: optical axis along the tangent of the ball's path, facing the ball.
-            let axis = (-ball_velocity)
+            let tangent = (-ball_velocity)
                 .try_normalize(1e-6)
                 .unwrap_or_else(Vector3::x);
-            (
-                axis,
-                catch_point - axis * self.config.grasp_offset_m,
-                ball_velocity,
-            )
+            match bounce {
+                // Facing the bounce point, at rest there by the bounce (module docs); once the
+                // bounce is too close to plan for, at rest by the catch.
+                Some(bounce) => {
+                    let axis = (bounce.point - catch_point)
+                        .try_normalize(1e-6)
+                        .unwrap_or(tangent);
+                    let bounce_secs = end_secs - bounce.before_catch_secs;
+                    let arrival = if bounce_secs - t >= self.config.min_replan_horizon_secs {
+                        bounce_secs
+                    } else {
+                        end_secs
+                    };
+                    (
+                        axis,
+                        catch_point - axis * self.config.grasp_offset_m,
+                        Vector3::zeros(),
+                        arrival,
+                    )
+                }
+                None => (
+                    tangent,
+                    catch_point - tangent * self.config.grasp_offset_m,
+                    ball_velocity,
+                    end_secs,
+                ),
+            }
         };
         let finite = target.iter().chain(velocity.iter()).all(|v| v.is_finite());
         if finite && end_secs - t >= self.config.min_replan_horizon_secs {
@@ -670,8 +713,11 @@ impl Controller {
                 max_velocity_mps: self.config.max_cartesian_velocity_mps,
             };
             if let Ok(path) =
-                ReplannedPath::solve_scaled(t, &start, end_secs, &target, &velocity, &limits)
+                ReplannedPath::solve_scaled(t, &start, arrival_secs, &target, &velocity, &limits)
             {
+                // The time scaling may end the path after the estimate's catch time: the catch
+                // is then at the path's end, as before the path came to rest early.
+                self.throw.planned_catch_secs = end_secs.max(path.end_secs);
                 self.reference = Reference::Replanned(path);
                 self.throw.planned_axis = Some(optical_axis);
                 self.throw.planned_rolling = rolling;
@@ -694,9 +740,9 @@ impl Controller {
     /// The catch of the path in use, if it is a replanned one.
     fn planned_catch(&self) -> Option<CatchPlan> {
         match (self.reference, self.throw.planned_axis) {
-            (Reference::Replanned(path), Some(optical_axis)) => Some(CatchPlan {
-                end_secs: path.end_secs,
-                close_secs: path.end_secs - self.close_lead_secs(),
+            (Reference::Replanned(_), Some(optical_axis)) => Some(CatchPlan {
+                end_secs: self.throw.planned_catch_secs,
+                close_secs: self.throw.planned_catch_secs - self.close_lead_secs(),
                 optical_axis,
             }),
             _ => None,
@@ -767,7 +813,7 @@ impl Controller {
                 if t >= plan.end_secs {
                     if let Reference::Replanned(path) = self.reference {
                         self.reference = Reference::FollowThrough(FollowThrough::new(
-                            path.end_secs,
+                            plan.end_secs,
                             path.end.position,
                             path.end.velocity,
                             self.config.follow_through_secs,

@@ -538,10 +538,6 @@ fn the_catch_survives_a_lagging_servo_with_a_cycle_of_delay() {
 }
 
 #[test]
-#[ignore = "not achieved yet: the ball stays in view (0 of 90 frames out) but the \
-            grasp point misses by 9 cm; the catch after a bounce needs a steeper approach than \
-            the arm's accelerations (commanded at 90 % of the joints' limits, 1.8 m/s² on the \
-            track) give within the time left after the bounce"]
 fn a_bouncing_throw_is_caught_after_its_bounce() {
     let (outcome, run) = single(
         bouncing(START_NANOS + 100_000_000),
