@@ -155,7 +155,8 @@ pub struct Recording {
     unwritten: Option<PathBuf>,
 }
 
-fn segment_paths(dir: &Path) -> Result<Vec<(u64, PathBuf)>, OpenError> {
+/// The segment files of the recording in `dir`, by number.
+pub(crate) fn segment_paths(dir: &Path) -> Result<Vec<(u64, PathBuf)>, OpenError> {
     let failed = |source| OpenError::Io {
         path: dir.to_owned(),
         source,

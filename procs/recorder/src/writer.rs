@@ -3,7 +3,9 @@
 //! Each record is copied into the mapping, header first, so a writer killed at any instant
 //! leaves every earlier record intact and at most the one in flight torn; the kernel keeps the
 //! mapped pages of a killed process and writes them to the file. [`Writer::finish`] cuts the
-//! last segment to its records.
+//! last segment to its records. [`Writer::resume`] continues a recording after its recorder was
+//! restarted: the earlier segments are repaired and never written again, and new records go to
+//! segments after them.
 
 use std::collections::VecDeque;
 use std::fs::{File, OpenOptions};
@@ -19,6 +21,7 @@ use crate::format::{
     SEGMENT_HEADER_BYTES, SegmentHeader, padded, segment_file_name, segment_number,
 };
 use crate::payload::decode_message;
+use crate::reader::{OpenError, Recording, Tear, segment_paths};
 
 /// How a recording is written.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -56,6 +59,14 @@ pub enum CreateError {
         ring_bytes: u64,
         /// The segment size.
         segment_bytes: u64,
+    },
+    /// The recording to continue cannot be read or repaired.
+    #[error("cannot continue the recording in {path}: {source}")]
+    Unreadable {
+        /// The directory.
+        path: PathBuf,
+        /// Why it cannot be opened.
+        source: OpenError,
     },
     /// The file system refused.
     #[error("cannot create the recording in {path}: {source}")]
@@ -111,7 +122,7 @@ struct Segment {
     offset: usize,
 }
 
-/// Appends records to a new recording.
+/// Appends records to a recording of its own making (new, or continued by [`Writer::resume`]).
 #[derive(Debug)]
 pub struct Writer {
     dir: PathBuf,
@@ -171,6 +182,45 @@ impl Writer {
             ball_seen: false,
             summary: WriteSummary::default(),
         })
+    }
+
+    /// Continues the recording in `dir`, as a recorder restarted in place does: its torn last
+    /// record and the unused tail a killed recorder leaves are cut (the tears are returned, to
+    /// be reported), and new records go to new segments numbered after its last, which count
+    /// towards the ring. A directory without a recording gets a new one, as with
+    /// [`create`](Self::create).
+    pub fn resume(dir: &Path, options: WriterOptions) -> Result<(Self, Vec<Tear>), CreateError> {
+        let mut writer = match Self::create(dir, options) {
+            Ok(writer) => return Ok((writer, Vec::new())),
+            Err(CreateError::Exists(_)) => Self {
+                dir: dir.to_owned(),
+                options,
+                current: None,
+                next_number: 0,
+                older: VecDeque::new(),
+                ball_seen: false,
+                summary: WriteSummary::default(),
+            },
+            Err(error) => return Err(error),
+        };
+        let unreadable = |source| CreateError::Unreadable {
+            path: dir.to_owned(),
+            source,
+        };
+        let (recording, tears) = Recording::repair(dir).map_err(unreadable)?;
+        // The segments are only listed and measured from here on, never mapped again.
+        drop(recording);
+        for (number, path) in segment_paths(dir).map_err(unreadable)? {
+            let bytes = std::fs::metadata(&path)
+                .map_err(|source| CreateError::Io {
+                    path: path.clone(),
+                    source,
+                })?
+                .len();
+            writer.next_number = number + 1;
+            writer.older.push_back((path, bytes));
+        }
+        Ok((writer, tears))
     }
 
     /// Bytes the recording's segment files occupy now.

@@ -1,7 +1,8 @@
 //! End to end: a live grabber and detector recorded, the recorder killed mid-stream, the
 //! recording reopened with every frame checked against the test pattern's formula, a replay
 //! refused while the grabber runs, and the recorded frames replayed into a fresh detector in a
-//! fresh domain giving exactly the recorded detections (the determinism contract).
+//! fresh domain giving exactly the recorded detections (the determinism contract); and a
+//! recorder killed under the supervisor, restarted in place, continuing the same recording.
 
 use std::collections::BTreeMap;
 use std::io::{BufRead, BufReader};
@@ -37,7 +38,16 @@ fn binary(name: &str) -> PathBuf {
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_owned());
         let status = Command::new(cargo)
             .args(["build", "--bins", "--profile", &profile])
-            .args(["-p", "grabber", "-p", "detector", "-p", "recorder"])
+            .args([
+                "-p",
+                "grabber",
+                "-p",
+                "detector",
+                "-p",
+                "recorder",
+                "-p",
+                "supervisor",
+            ])
             .current_dir(env!("CARGO_MANIFEST_DIR"))
             .status()
             .expect("run cargo build");
@@ -391,4 +401,132 @@ fn a_replay_from_a_throw_publishes_exactly_the_records_of_its_services_from_ther
     );
     std::fs::remove_dir_all(&source_dir).unwrap();
     std::fs::remove_dir_all(&out_dir).unwrap();
+}
+
+/// The pids of the processes whose command line holds `needle`, from /proc.
+fn pids_with_argument(needle: &str) -> Vec<u32> {
+    let mut pids = Vec::new();
+    for entry in std::fs::read_dir("/proc").expect("/proc").flatten() {
+        let Ok(pid) = entry.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        let Ok(cmdline) = std::fs::read(format!("/proc/{pid}/cmdline")) else {
+            continue;
+        };
+        if cmdline
+            .split(|b| *b == 0)
+            .any(|arg| arg == needle.as_bytes())
+        {
+            pids.push(pid);
+        }
+    }
+    pids
+}
+
+#[test]
+fn a_recorder_killed_under_the_supervisor_is_restarted_in_place_and_continues_its_recording() {
+    let domain = format!("mct-record-restart-{}", std::process::id());
+    let dir = scratch("restart");
+    let out = dir.join("recording");
+    let out_arg = out.to_str().unwrap().to_owned();
+    std::fs::create_dir_all(&dir).unwrap();
+    let launch = dir.join("launch.toml");
+    std::fs::write(
+        &launch,
+        format!(
+            r#"
+            [[process]]
+            name = "grabber"
+            binary = "{grabber}"
+            args = ["--source", "pattern"]
+            settle_secs = 0.5
+
+            [[process]]
+            name = "recorder"
+            binary = "{recorder}"
+            args = ["--out", "{out_arg}", "--services", "frames", "--append"]
+            after = ["grabber"]
+            settle_secs = 0.5
+            restart = {{ policy = "on-failure", limit = 3, initial_delay_secs = 0.2 }}
+            "#,
+            grabber = binary("monocatch-grabber").display(),
+            recorder = binary("monocatch-record").display(),
+        ),
+    )
+    .unwrap();
+    let mut supervisor = Command::new(binary("monocatch-supervisor"))
+        .arg(&launch)
+        .args(["--domain", &domain])
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("start the supervisor");
+
+    wait_for_records(&out, ServiceId::Frames, 60);
+    let first = match pids_with_argument(&out_arg).as_slice() {
+        [pid] => *pid,
+        pids => panic!("not one recorder: {pids:?}"),
+    };
+    // Everything recorded up to here must survive the kill.
+    let before: Vec<u64> = Recording::open(&out)
+        .unwrap()
+        .index()
+        .iter()
+        .map(|e| e.stamp_nanos)
+        .collect();
+    nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(first as i32),
+        nix::sys::signal::Signal::SIGKILL,
+    )
+    .expect("SIGKILL the recorder");
+    let deadline = Instant::now() + TIMEOUT;
+    loop {
+        if let [pid] = pids_with_argument(&out_arg).as_slice()
+            && *pid != first
+        {
+            break;
+        }
+        assert!(Instant::now() < deadline, "the recorder was not restarted");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    wait_for_records(&out, ServiceId::Frames, before.len() + 60);
+
+    nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(supervisor.id() as i32),
+        nix::sys::signal::Signal::SIGTERM,
+    )
+    .expect("SIGTERM the supervisor");
+    let deadline = Instant::now() + TIMEOUT;
+    let status = loop {
+        if let Some(status) = supervisor.try_wait().expect("try_wait") {
+            break status;
+        }
+        assert!(Instant::now() < deadline, "the supervisor did not stop");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert!(status.success(), "the supervisor failed");
+
+    // One recording: the restart cut what the kill left and the clean stop tore nothing.
+    let recording = Recording::open(&out).unwrap();
+    assert!(recording.tears().is_empty(), "{:?}", recording.tears());
+    let stamps: Vec<u64> = recording.index().iter().map(|e| e.stamp_nanos).collect();
+    assert_eq!(
+        stamps[..before.len()],
+        before[..],
+        "a record from before the kill was lost or changed"
+    );
+    let mut sequences = Vec::new();
+    for i in 0..recording.len() {
+        let record = recording.record(i).expect("every record is intact");
+        let (header, pixels) = decode_frame(record.payload).expect("a frame");
+        assert_pattern(&header, pixels);
+        sequences.push(header.sequence);
+    }
+    assert!(sequences.len() >= before.len() + 60);
+    assert!(
+        sequences.windows(2).all(|w| w[1] > w[0]),
+        "frames out of order across the restart: {sequences:?}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
 }

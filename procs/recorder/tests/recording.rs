@@ -284,6 +284,98 @@ fn ring_mode_never_exceeds_its_size_and_keeps_the_newest_records_contiguous() {
 }
 
 #[test]
+fn a_resumed_recording_keeps_the_killed_writers_records_and_continues_after_them() {
+    let dir = scratch("resume");
+    let options = WriterOptions {
+        segment_bytes: 64 << 10,
+        ring_bytes: Some(256 << 10),
+    };
+    let detection = |i: u64| Detection {
+        frame_sequence: i,
+        ..Default::default()
+    };
+    // The first writer is dropped without `finish`, as a kill leaves it: its last segment
+    // keeps the full size it was made with, zeros after its records.
+    let mut writer = Writer::create(&dir, options).unwrap();
+    for i in 0..100 {
+        append(&mut writer, ServiceId::Detections, 1000 * i, &detection(i));
+    }
+    drop(writer);
+    assert_eq!(
+        std::fs::metadata(dir.join(segment_file_name(0)))
+            .unwrap()
+            .len(),
+        64 << 10
+    );
+    let refused = Writer::create(&dir, options).unwrap_err();
+    assert!(
+        refused.to_string().contains("already holds a recording"),
+        "{refused}"
+    );
+
+    let (mut writer, tears) = Writer::resume(&dir, options).unwrap();
+    assert!(
+        tears.is_empty(),
+        "a kill between records tears nothing: {tears:?}"
+    );
+    let first_segment = std::fs::metadata(dir.join(segment_file_name(0)))
+        .unwrap()
+        .len();
+    assert!(first_segment < 64 << 10, "the unused tail was cut");
+    for i in 100..150 {
+        append(&mut writer, ServiceId::Detections, 1000 * i, &detection(i));
+    }
+    writer.finish().unwrap();
+    let sut = Recording::open(&dir).unwrap();
+    check_intact_detections(&sut, 150);
+    // The earlier segment is never written again: the continuation starts one of its own.
+    assert!(dir.join(segment_file_name(1)).exists());
+    assert_eq!(
+        std::fs::metadata(dir.join(segment_file_name(0)))
+            .unwrap()
+            .len(),
+        first_segment
+    );
+
+    // The ring counts the earlier segments: resumed and filled, it still stays within its size
+    // and keeps the newest records contiguous.
+    let (mut writer, _) = Writer::resume(&dir, options).unwrap();
+    for i in 150..3000 {
+        append(&mut writer, ServiceId::Detections, 1000 * i, &detection(i));
+        assert!(writer.bytes_on_disk() <= 256 << 10, "record {i}");
+    }
+    assert!(writer.finish().unwrap().dropped_segments > 0);
+    let sut = Recording::open(&dir).unwrap();
+    let first = 3000 - sut.len() as u64;
+    for (position, i) in (first..3000).enumerate() {
+        let record = sut.record(position).unwrap();
+        let found: Detection = decode_message(record.payload).unwrap();
+        assert_eq!((record.stamp_nanos, found.frame_sequence), (1000 * i, i));
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn resuming_a_directory_without_a_recording_starts_one_and_a_damaged_one_is_refused_by_name() {
+    let dir = scratch("resume-new");
+    let (mut writer, tears) = Writer::resume(&dir, WriterOptions::default()).unwrap();
+    assert!(tears.is_empty());
+    append(&mut writer, ServiceId::Detections, 0, &Detection::default());
+    writer.finish().unwrap();
+    assert_eq!(Recording::open(&dir).unwrap().len(), 1);
+
+    // A segment whose header is not a recording's.
+    std::fs::write(dir.join(segment_file_name(1)), vec![0xAB; 4096]).unwrap();
+    let refused = Writer::resume(&dir, WriterOptions::default()).unwrap_err();
+    let message = refused.to_string();
+    assert!(
+        message.contains("cannot continue the recording") && message.contains("00000001"),
+        "{message}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
 fn seeking_finds_the_first_record_at_a_time_and_each_throw_start() {
     let dir = scratch("seek");
     let mut writer = Writer::create(&dir, WriterOptions::default()).unwrap();

@@ -13,7 +13,7 @@ use clap::Parser;
 use iceoryx2::prelude::{CallbackProgression, WaitSet, ipc};
 use iceoryx2::waitset::WaitSetGuard;
 use recorder::payload::{frame_header_bytes, message_bytes};
-use recorder::{ServiceId, Writer, WriterOptions};
+use recorder::{CreateError, ServiceId, Writer, WriterOptions};
 use shared_types::bus::{Bus, FrameSubscriber, Message, Subscriber};
 use shared_types::clock::monotonic_nanos;
 use shared_types::messages::{
@@ -32,9 +32,14 @@ struct Args {
     /// Bus domain: processes of one cell share it.
     #[arg(long, env = "MONOCATCH_DOMAIN", default_value = DEFAULT_DOMAIN)]
     domain: String,
-    /// The recording's directory (created; refused if it already holds a recording).
+    /// The recording's directory (created; refused if it already holds a recording, unless
+    /// `--append`).
     #[arg(long)]
     out: PathBuf,
+    /// Continue the recording already in `--out`, if there is one, after cutting the torn
+    /// record a killed recorder leaves: what a recorder restarted by the supervisor does.
+    #[arg(long)]
+    append: bool,
     /// Services to record, comma-separated (frames, detections, estimates, measurements,
     /// heartbeats, robot_state, gripper, truth, cell_events), or `all`.
     #[arg(long, default_value = "all")]
@@ -226,7 +231,20 @@ fn main() -> anyhow::Result<()> {
         segment_bytes: segment_mb << 20,
         ring_bytes: args.ring_mb.map(|mb| mb << 20),
     };
-    let mut writer = Writer::create(&args.out, options)?;
+    let mut writer = if args.append {
+        let (writer, tears) = Writer::resume(&args.out, options)?;
+        for tear in &tears {
+            tracing::warn!("continuing {}: {tear}", args.out.display());
+        }
+        writer
+    } else {
+        Writer::create(&args.out, options).map_err(|error| match error {
+            CreateError::Exists(_) => {
+                anyhow::anyhow!("{error}; --append continues it, another --out starts a new one")
+            }
+            error => error.into(),
+        })?
+    };
 
     let stop = Arc::new(AtomicBool::new(false));
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
