@@ -632,11 +632,18 @@ pub fn run_throw(
 }
 
 /// The ready pose the operator sets before a throw of `class`: the camera where the arm's
-/// default pose puts it, its optical axis on the middle of the thrower's release region — the
-/// floor for a rolling throw, the heights of both airborne kinds for the others. The camera's
-/// field of view (19° × 14°) cannot hold a release from the floor and one from two metres at
-/// once, so the operator, as in the paper's campaign, knows whether the next throw rolls. This
-/// uses what the operator knows of the thrower, never the throw itself.
+/// default pose puts it, its optical axis on where the ball of that kind is when the detector
+/// first needs it. The camera's field of view (19° × 14°) cannot hold a release from the floor
+/// and one from two metres at once, and a ball lobbed upwards at 4 m/s leaves a view centred on
+/// its release in a few frames, so the operator, as in the paper's campaign (one series per
+/// kind), knows the kind of the next throw:
+/// - flying: a nominal lob (drag-free, from the middle of the thrower's release region to the
+///   middle of the target box in the middle flight time) [`FIRST_SIGHT_S`] after release, so
+///   the high releases rise through the image rather than out of it;
+/// - bouncing: the middle of its release heights, as it is thrown down towards the bounce;
+/// - rolling: the floor where it is released.
+///
+/// This uses what the operator knows of the thrower, never the throw itself.
 pub(super) fn watch_pose(
     robot: &SmartSixOnTrack,
     scenario: &Scenario,
@@ -644,21 +651,30 @@ pub(super) fn watch_pose(
     default_joints: &JointVector,
 ) -> anyhow::Result<JointVector> {
     let middle = |range: &world::spread::UniformRange| 0.5 * (range.min + range.max);
-    let height_m = match class {
-        ThrowClass::Flying | ThrowClass::Bouncing => {
-            let (flying, bouncing) = (
-                &scenario.flying.release_height_m,
-                &scenario.bouncing.release_height_m,
-            );
-            0.5 * (flying.min.min(bouncing.min) + flying.max.max(bouncing.max))
-        }
-        ThrowClass::Rolling => scenario.floor_height_m + scenario.ball.radius_m.mean,
-    };
-    let watch = Vector3::new(
+    let release = Vector3::new(
         middle(&scenario.thrower.x_m),
         middle(&scenario.thrower.y_m),
-        height_m,
+        match class {
+            ThrowClass::Flying => middle(&scenario.flying.release_height_m),
+            ThrowClass::Bouncing => middle(&scenario.bouncing.release_height_m),
+            ThrowClass::Rolling => scenario.floor_height_m + scenario.ball.radius_m.mean,
+        },
     );
+    let watch = match class {
+        ThrowClass::Flying => {
+            let target = &scenario.flying.target;
+            let target = Vector3::new(
+                middle(&target.x_m),
+                middle(&target.y_m),
+                middle(&target.z_m),
+            );
+            let flight_s = middle(&scenario.flying.flight_time_s);
+            let gravity = Vector3::new(0.0, 0.0, -scenario.air.gravity_m_s2);
+            let launch_velocity = (target - release) / flight_s - 0.5 * gravity * flight_s;
+            release + launch_velocity * FIRST_SIGHT_S + 0.5 * gravity * FIRST_SIGHT_S.powi(2)
+        }
+        ThrowClass::Bouncing | ThrowClass::Rolling => release,
+    };
     let camera = robot.world_from_camera(default_joints).translation.vector;
     let target = ClikTarget::CameraPositionAndAxis {
         position_in_world: Point3::from(camera),
@@ -669,6 +685,10 @@ pub(super) fn watch_pose(
         .map_err(|e| anyhow::anyhow!("no ready pose watching {watch:?}: {e}"))?;
     Ok(solution.q)
 }
+
+/// How long after release a flying throw's ball should cross the middle of the image: the first
+/// detection's frames, about 14 at 140 fps.
+const FIRST_SIGHT_S: f64 = 0.1;
 
 /// Adds one C4G cycle's truth at `time_s` after release, and the camera position the
 /// controller aimed for where known, to the paths of `series`; the ball only while `ball_in_flight` (after
@@ -831,6 +851,51 @@ mod tests {
         (0..)
             .find(|&i| generator.throw(i).expect("a throw").class == class)
             .expect("every class is thrown")
+    }
+
+    #[test]
+    fn from_the_flying_ready_pose_every_flying_throw_is_in_view_for_most_of_its_first_frames() {
+        let scenario = Scenario::default();
+        let robot = SmartSixOnTrack::default();
+        let cell = CellConfig::default();
+        let ready = watch_pose(
+            &robot,
+            &scenario,
+            ThrowClass::Flying,
+            &cell.arm.initial_joints,
+        )
+        .expect("a ready pose");
+        let world_from_camera = robot.world_from_camera(&ready);
+        let camera = LockstepConfig::new(Implementation::Paper).camera;
+        let generator = world::ThrowGenerator::new(scenario.clone()).expect("the scenario");
+        let flying = (0..)
+            .map(|i| generator.throw(i).expect("a throw"))
+            .filter(|throw| throw.class == ThrowClass::Flying)
+            .take(40);
+        for throw in flying {
+            // Frames of the first 0.2 s with the whole ball inside the image.
+            let in_view = (0..28)
+                .filter(|frame| {
+                    let time_s = throw.trajectory.start_s() + *frame as f64 / 140.0;
+                    let ball = throw.trajectory.sample(time_s).expect("the ball");
+                    let in_camera = world_from_camera
+                        .inverse_transform_point(&Point3::from(ball.position_in_world));
+                    let radius_px = camera.focal_x_px * scenario.ball.radius_m.mean / in_camera.z;
+                    let inside =
+                        |at: f64, size: u32| at >= radius_px && at <= f64::from(size) - radius_px;
+                    camera.project(&in_camera).is_some_and(|c| {
+                        inside(c.x, camera.width_px) && inside(c.y, camera.height_px)
+                    })
+                })
+                .count();
+            // Aimed at 1.6 m, the middle of both airborne kinds' releases, throws 20 and 25
+            // were in view for 4 and 5 frames in all.
+            assert!(
+                in_view >= 20,
+                "throw {}: {in_view} of its first 28 frames in view",
+                throw.index
+            );
+        }
     }
 
     #[test]
