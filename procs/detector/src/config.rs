@@ -19,29 +19,45 @@ pub struct DetectorConfig {
     /// Largest radius followed while tracking, in pixels: the ball grows as it approaches.
     /// Default 64, a 9 cm ball at about 0.8 m with the paper's lens.
     pub track_radius_max_px: usize,
-    /// α_min: least affinity A_r (eq. 3) of a candidate, in [0, 1]. Default 0.45 (the paper
+    /// α_min: least affinity A_r (eq. 3) of a candidate, in [0, 1]. Default 0.4 (the paper
     /// gives no value): random gradient directions average ½·|C|² (see `affinity`), a clean
     /// circle is near 1. The response S_r below is what tells a ball from the shading and
-    /// clutter around it; measured on the simulated camera's frames, α_min above 0.45 only
-    /// loses balls under sensor noise, whose rim's purity it lowers.
+    /// clutter around it; measured on the simulated camera's frames, α_min above 0.4 only
+    /// loses balls under sensor noise, whose rim's purity it lowers (0.45 found 3 % fewer),
+    /// and 0.35 finds no more.
     pub alpha_min: f32,
     /// Least affinity of a candidate on the subsampled image of the pyramid, where the
     /// coarser circle fits the edge less well. Default 0.35.
     pub alpha_min_coarse: f32,
     /// Least radial-minus-tangential response S_r = 2·A_r − M_r of a candidate, in [0, 1]
     /// (see the search): 0 for a smooth shading or a straight edge, 1 for a clean circle.
-    /// It ranks the candidates and picks each centre's radius. Default 0.5: clutter reaches
-    /// 0.44 on the simulated camera's ball-free frames and just under 0.5 on the detector
-    /// tests' cluttered ones.
+    /// It ranks the candidates and picks each centre's radius. Default 0.35: on the
+    /// simulated camera's frames, a ball whose lower half is shaded against a floor of
+    /// similar grey, or under 2–6 DN of noise, scores 0.35–0.5 at its true circle (76 of the
+    /// 133 balls in 800 missed at 0.5); below `response_clear` the contour must also be
+    /// nearly exactly circular. 0.3 finds no more.
     pub response_min: f32,
+    /// Least response S_r at which a full-frame candidate is accepted on the sub-pixel
+    /// verification alone. Default 0.5: clutter reaches 0.44 on the simulated camera's
+    /// ball-free frames and just under 0.5 on the detector tests' cluttered ones.
+    pub response_clear: f32,
+    /// Largest RMS distance of the contour points from their fitted circle of a full-frame
+    /// candidate below `response_clear`, in pixels. Default 0.3: on 2000 of the simulated
+    /// camera's ball-free frames, no candidate with S_r in 0.35–0.5 fitted within 0.35 px
+    /// (0.35 let one through), while nine in ten still balls fit within 0.2 px and nine in
+    /// ten under noise within 0.27 px.
+    pub weak_max_residual_px: f64,
     /// Least response S_r on the subsampled image of the pyramid. Default 0.3.
     pub response_min_coarse: f32,
     /// Most circles reported per frame, best first. Default 3.
     pub max_candidates: usize,
-    /// Most candidates of the subsampled image confirmed at full resolution. Default 8.
+    /// Most candidates of the subsampled image confirmed at full resolution, the best local
+    /// maxima of its response. Default 8: on the simulated camera's frames, 24 found one ball
+    /// in 800 more.
     pub coarse_candidates: usize,
-    /// Two candidates closer than this many times the larger radius are one circle; only
-    /// the better is kept (non-maximum suppression). Default 1.
+    /// Two full-resolution candidates closer than this many times the smaller radius, with
+    /// radii about as far apart, are one circle; only the better is kept (non-maximum
+    /// suppression, see the search). Default 1.
     pub nms_radius_factor: f64,
     /// Halvings of the image for the first detection (IV-C): 0 searches the full image; L
     /// searches each radius on every 2^l-th row and column, for the largest l ≤ L (at least 1)
@@ -65,9 +81,11 @@ impl Default for DetectorConfig {
             radius_min_px: 10,
             radius_max_px: 14,
             track_radius_max_px: 64,
-            alpha_min: 0.45,
+            alpha_min: 0.4,
             alpha_min_coarse: 0.35,
-            response_min: 0.5,
+            response_min: 0.35,
+            response_clear: 0.5,
+            weak_max_residual_px: 0.3,
             response_min_coarse: 0.3,
             max_candidates: 3,
             coarse_candidates: 8,
@@ -259,6 +277,7 @@ impl DetectorConfig {
             ("alpha_min_coarse", self.alpha_min_coarse),
             ("window.alpha_min", self.window.alpha_min),
             ("response_min", self.response_min),
+            ("response_clear", self.response_clear),
             ("response_min_coarse", self.response_min_coarse),
             ("window.response_min", self.window.response_min),
         ] {
@@ -290,6 +309,7 @@ impl DetectorConfig {
             ),
             ("subpixel.min_edge_step", f64::from(s.min_edge_step)),
             ("subpixel.max_residual_px", s.max_residual_px),
+            ("weak_max_residual_px", self.weak_max_residual_px),
         ] {
             if !(value.is_finite() && value > 0.0) {
                 return Err(ConfigError::Factor { name, value });
@@ -361,7 +381,17 @@ mod tests {
         };
         assert!(matches!(bad.validate(), Err(ConfigError::Threshold { .. })));
         let bad = DetectorConfig {
+            response_clear: -0.1,
+            ..DetectorConfig::default()
+        };
+        assert!(matches!(bad.validate(), Err(ConfigError::Threshold { .. })));
+        let bad = DetectorConfig {
             nms_radius_factor: f64::NAN,
+            ..DetectorConfig::default()
+        };
+        assert!(matches!(bad.validate(), Err(ConfigError::Factor { .. })));
+        let bad = DetectorConfig {
+            weak_max_residual_px: 0.0,
             ..DetectorConfig::default()
         };
         assert!(matches!(bad.validate(), Err(ConfigError::Factor { .. })));

@@ -138,6 +138,15 @@ const CONFIRMED_PER_COARSE: usize = 3;
 /// smaller circles on a coarser level were found less often (see `pyramid_levels`).
 const MIN_COARSE_RADIUS_PX: usize = 8;
 
+/// What a full-frame candidate of low response must add to the sub-pixel verification: below
+/// `response_clear`, clutter scores as well as a shaded or noisy ball, and only a contour
+/// circular within `max_residual_px` tells the ball.
+#[derive(Debug, Clone, Copy)]
+struct WeakFit {
+    response_clear: f32,
+    max_residual_px: f64,
+}
+
 /// The ball being followed: its last circle and rates of change, per nanosecond.
 #[derive(Debug, Clone, Copy)]
 struct Track {
@@ -446,7 +455,11 @@ impl Detector {
         }
         self.sort_confirmed();
         self.finish();
-        self.emit(image);
+        let weak = WeakFit {
+            response_clear: self.config.response_clear,
+            max_residual_px: self.config.weak_max_residual_px,
+        };
+        self.emit(image, Some(weak));
     }
 
     /// IV-C: search every 2^L-th row and column for radii r/2^L, then confirm each coarse
@@ -478,13 +491,12 @@ impl Detector {
         let c = &self.config;
         self.searcher
             .search(self.evaluation, &small, whole, c_lo, c_hi, coarse);
+        // The best local maxima, without suppression: a confirmation searches only ±1 pixel
+        // and radius of its coarse circle, so suppressing a neighbour would leave it unsearched,
+        // and the neighbour is often the ball's rim beside the stronger pattern of its shading.
         self.coarse.clear();
-        suppress_non_maxima(
-            &self.searcher.peaks,
-            c.nms_radius_factor,
-            c.coarse_candidates,
-            &mut self.coarse,
-        );
+        let n = self.searcher.peaks.len().min(c.coarse_candidates);
+        self.coarse.extend_from_slice(&self.searcher.peaks[..n]);
         for k in 0..self.coarse.len() {
             let p = self.coarse[k];
             let lo = (p.radius * step).saturating_sub(step).max(r_lo);
@@ -547,7 +559,7 @@ impl Detector {
             }
         }
         self.finish();
-        self.emit(image);
+        self.emit(image, None);
     }
 
     /// Confirmations come in coarse order; the full-resolution response decides.
@@ -586,8 +598,10 @@ impl Detector {
         );
     }
 
-    /// Turns the kept peaks into circles, refined when configured, until `max_candidates`.
-    fn emit(&mut self, image: &GreyImage<'_>) {
+    /// Turns the kept peaks into circles, refined when configured, until `max_candidates`;
+    /// with `weak`, a verified peak whose response is below its `response_clear` must also
+    /// fit its contour within its `max_residual_px`.
+    fn emit(&mut self, image: &GreyImage<'_>, weak: Option<WeakFit>) {
         self.circles.clear();
         let subpixel = &self.config.subpixel;
         for p in &self.kept {
@@ -601,6 +615,14 @@ impl Detector {
                 None
             };
             let circle = match fitted {
+                Some(f)
+                    if subpixel.verify
+                        && weak.is_some_and(|w| {
+                            p.rank < w.response_clear && f.residual_rms_px > w.max_residual_px
+                        }) =>
+                {
+                    continue;
+                }
                 Some(f) => Circle {
                     x_px: f.circle.x_px,
                     y_px: f.circle.y_px,

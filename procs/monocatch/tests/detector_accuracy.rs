@@ -106,13 +106,14 @@ struct Bounds {
 /// (a regression guard), and prints how they compare with the bounds.
 ///
 /// The bounds are NOT met yet on the cell's rendered frames with the whole-frame
-/// search over 8–40 px. The detector misses a tenth of still balls and a third under 2–6 DN
-/// of noise: the ball's lower half, shaded, against a floor of similar grey gives its rim
-/// little radial gradient, and noise dilutes the rest until the response falls below
-/// `response_min`, which clutter reaches on ball-free frames. The blurred ball (3.1 px of
-/// mean travel, up to 13 px) is measured 0.7 px off the centre of the exposure's mean
-/// silhouette. The centre error meets the bound under noise; on still and variously lit
-/// balls, whose shaded lower rim the contour search places less well, it does not.
+/// search over 8–40 px. The detector misses 3 % of still balls, 12 % of blurred ones and 13 %
+/// under 2–6 DN of noise. A blurred ball (3.1 px of mean travel, up to 13 px) is no circle:
+/// its contour fits one worse than `max_residual_px`, and it is measured 0.7 px off the
+/// centre of the exposure's mean silhouette. Under noise the coarse image, subsampled without
+/// smoothing, loses a few balls, and a weak response must also fit its contour within
+/// `weak_max_residual_px`, which some noisy balls do not. The centre error meets the bound
+/// under noise; on still and variously lit balls, whose shaded lower rim the contour search
+/// places less well, it does not.
 fn assert_reached(condition: Condition, seed: u64, reached: Bounds) {
     let m = measure(condition, seed);
     let name = condition.name();
@@ -140,7 +141,7 @@ fn assert_reached(condition: Condition, seed: u64, reached: Bounds) {
 #[test]
 fn a_still_ball_is_found_with_sub_pixel_centre_and_radius() {
     let reached = Bounds {
-        detection_rate: 0.89,
+        detection_rate: 0.97,
         centre_rms_px: 0.24,
         radius_rms_px: 0.18,
     };
@@ -150,7 +151,7 @@ fn a_still_ball_is_found_with_sub_pixel_centre_and_radius() {
 #[test]
 fn a_ball_blurred_by_its_motion_and_the_cameras_is_found_near_its_mean_silhouette() {
     let reached = Bounds {
-        detection_rate: 0.84,
+        detection_rate: 0.88,
         centre_rms_px: 0.74,
         radius_rms_px: 0.54,
     };
@@ -160,9 +161,9 @@ fn a_ball_blurred_by_its_motion_and_the_cameras_is_found_near_its_mean_silhouett
 #[test]
 fn a_ball_under_sensor_noise_is_found_with_sub_pixel_accuracy() {
     let reached = Bounds {
-        detection_rate: 0.64,
-        centre_rms_px: 0.12,
-        radius_rms_px: 0.08,
+        detection_rate: 0.86,
+        centre_rms_px: 0.15,
+        radius_rms_px: 0.11,
     };
     assert_reached(Condition::Noise, 13, reached);
 }
@@ -170,7 +171,7 @@ fn a_ball_under_sensor_noise_is_found_with_sub_pixel_accuracy() {
 #[test]
 fn a_ball_under_dim_or_bright_light_and_shadows_is_found_with_sub_pixel_accuracy() {
     let reached = Bounds {
-        detection_rate: 0.94,
+        detection_rate: 0.98,
         centre_rms_px: 0.32,
         radius_rms_px: 0.25,
     };
