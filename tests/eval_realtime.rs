@@ -1,7 +1,8 @@
 //! `monocatch eval --realtime`: a throw made by the world process, seen and caught by the
 //! pipeline's processes under the supervisor, judged by the cell's gripper, graded against the
 //! cell's ground truth, and profiled from the stamps of the pipeline's messages; while the
-//! estimator tracks each throw, it is hot-swapped for a new instance.
+//! estimator tracks each throw, it is hot-swapped for a new instance, and the controller misses
+//! at most one frame's estimate across the swap.
 
 use std::process::{Child, Command, Stdio};
 
@@ -81,6 +82,11 @@ fn a_real_time_campaign_judges_grades_and_profiles_its_throws_across_estimator_s
                 .iter()
                 .any(|e| e["received_s"].as_f64().is_some_and(|t| t < swap_s)),
             "no estimate before the swap at {swap_s} s: {throw}"
+        );
+        // Across the swap the controller missed at most one frame's estimate.
+        assert!(
+            throw["frames_without_estimate"].as_u64() <= Some(1),
+            "{throw}"
         );
     }
     assert!(estimated > 0, "no throw was estimated: {text}");

@@ -142,6 +142,19 @@ pub struct ThrowRecord {
     /// When, after the release, the estimator was swapped for another instance (s): real-time
     /// campaigns with `--swap-estimator` only.
     pub estimator_swap_s: Option<f64>,
+    /// Frames with the ball detected, from the first estimate's frame to the judgement (or to
+    /// a final estimate, after which the estimator rests), that no estimate was received for:
+    /// the estimates the controller missed, across a swap for instance. Set by
+    /// [`ThrowRecord::finish`].
+    pub frames_without_estimate: u32,
+    /// The exposure ends of the frames with the ball detected, and of the frames estimated.
+    #[serde(skip)]
+    ball_frames: Vec<u64>,
+    #[serde(skip)]
+    estimated_frames: Vec<u64>,
+    /// The exposure end of the frame of the first final estimate.
+    #[serde(skip)]
+    final_frame: Option<u64>,
     /// When the first and the latest estimate were received (ns).
     #[serde(skip)]
     first_estimate_nanos: Option<u64>,
@@ -178,6 +191,10 @@ impl ThrowRecord {
             estimates: Vec::new(),
             longest_estimate_gap_s: None,
             estimator_swap_s: None,
+            frames_without_estimate: 0,
+            ball_frames: Vec::new(),
+            estimated_frames: Vec::new(),
+            final_frame: None,
             first_estimate_nanos: None,
             last_estimate_nanos: None,
             drive_offs: None,
@@ -191,6 +208,26 @@ impl ThrowRecord {
         self.frames += 1;
         self.frames_with_ball += u32::from(detection.circle_count > 0);
         self.frames_in_view += u32::from(ball_in_view);
+        if detection.circle_count > 0 {
+            self.ball_frames.push(detection.exposure_end_nanos);
+        }
+    }
+
+    /// Counts [`frames_without_estimate`](Self::frames_without_estimate), once every frame and
+    /// estimate of the throw is in.
+    pub fn finish(&mut self) {
+        self.estimated_frames.sort_unstable();
+        let Some(&first) = self.estimated_frames.first() else {
+            return;
+        };
+        let last = self.final_frame.unwrap_or(u64::MAX);
+        let missed = self
+            .ball_frames
+            .iter()
+            .filter(|f| (first..=last).contains(*f))
+            .filter(|f| self.estimated_frames.binary_search(f).is_err())
+            .count();
+        self.frames_without_estimate = missed as u32;
     }
 
     /// When the first estimate was received (ns), if one was.
@@ -628,6 +665,7 @@ pub fn run_throw(
             })
             .collect(),
     );
+    record.finish();
     Ok(record)
 }
 
@@ -814,6 +852,11 @@ pub(super) fn grade(
     }
     record.first_estimate_nanos.get_or_insert(received_nanos);
     record.last_estimate_nanos = Some(received_nanos);
+    let frame = estimate.trace.exposure_end_nanos;
+    record.estimated_frames.push(frame);
+    if estimate.is_final() && record.final_frame.is_none() {
+        record.final_frame = Some(frame);
+    }
     record.measurements_used = estimate.measurements_used;
     record.measurements_rejected = estimate.measurements_rejected;
     record.estimated_class = MotionClass::try_from(estimate.motion_class)
@@ -909,6 +952,9 @@ mod tests {
         assert_ne!(first.outcome, outcome_name(ThrowOutcome::Released));
         assert_eq!(first.class, "flying");
         assert!(first.series.is_none());
+        // In lockstep the estimator answers every frame with the ball once it estimates.
+        assert!(!first.estimates.is_empty());
+        assert_eq!(first.frames_without_estimate, 0, "{first:?}");
         // Recording the series for a report changes nothing of the throw.
         config.record_series = true;
         let again = run_throw(&scenario, index, &config).expect("the same throw");

@@ -413,7 +413,13 @@ fn run_series(
         }
     }
     supervisor.stop(&socket)?;
-    Ok(watched.into_iter().map(|w| w.record).collect())
+    Ok(watched
+        .into_iter()
+        .map(|mut w| {
+            w.record.finish();
+            w.record
+        })
+        .collect())
 }
 
 /// Asks the supervisor on `socket`, on a thread of its own, to swap the estimator to
