@@ -54,15 +54,23 @@ pub struct ControllerConfig {
     /// Weight of track motion in the pseudo-inverse (above 1: the slow track moves less).
     pub track_weight: f64,
     /// Largest acceleration commanded to the track (m/s²), below the robot model's if that is
-    /// higher. The heavy carriage's servo lags an accelerating target by about `a/ω²` (with
-    /// `ω ≈ 12 rad/s`, 14 mm at 2 m/s², twice that when the acceleration reverses), close to a
-    /// 20 mm following-error window; lowering this keeps the lag small but costs reach (the
-    /// closed-loop catches need the full 2 m/s²), so the default is the model's 2 m/s².
+    /// higher. The heavy carriage's servo (`ω ≈ 12 rad/s`, critically damped) lags an
+    /// accelerating target by `a/ω²`, 12.5 mm of its 20 mm following-error window at 1.8 m/s²;
+    /// and when the target's acceleration reverses, the servo's own acceleration overshoots the
+    /// new one by 13.5% of the change, so a reversal at more than 0.79 of its 2 m/s² saturates
+    /// the drive and the lag grows past `a/ω²`. At 1.8 m/s² two flying catches of twelve
+    /// (lockstep) drove off at 20.1 mm while braking in the follow-through; at 1.6 none.
     pub max_track_acceleration_mps2: f64,
     /// Share of each arm joint's acceleration limit the controller commands, in (0, 1]. The
     /// C4G's servo has no acceleration feed-forward and its drives saturate at the same limit, so
     /// a target accelerating at the full limit leaves them nothing to catch up with: the lag
     /// grows until the following-error check drives the arm off (seen when braking to rest).
+    /// The margin is needed above all when the target's acceleration reverses, as the wrist's
+    /// does when the rotation servo swings it limit to limit: the servo's acceleration then
+    /// overshoots the new one by 15.5% of the change (`ω = 60 rad/s`, `ζ = 0.9`), and at 0.9 the
+    /// drive saturates on each swing, its lag builds up to 50 mrad and axis 4 drives off (three
+    /// flying throws of twelve, lockstep). 0.85 measured best: no drive-off and the most
+    /// catches (with the track at 1.6 m/s², 0.8: 8 of 12, 0.85: 9; 0.75 at 1.8 m/s²: 6).
     pub joint_acceleration_share: f64,
     /// `a_max` of V-E (m/s²): norm of the camera acceleration the replanner may ask for.
     pub max_cartesian_acceleration_mps2: f64,
@@ -155,8 +163,8 @@ impl Default for ControllerConfig {
             singular_region: 0.1,
             rotation_task_weight_m: 0.3,
             track_weight: 4.0,
-            max_track_acceleration_mps2: 1.8,
-            joint_acceleration_share: 0.9,
+            max_track_acceleration_mps2: 1.6,
+            joint_acceleration_share: 0.85,
             max_cartesian_acceleration_mps2: 25.0,
             max_cartesian_velocity_mps: 0.5,
             baseline_length_m: 0.15,
