@@ -173,7 +173,12 @@ impl Writer {
                 return Err(CreateError::Exists(dir.to_owned()));
             }
         }
-        Ok(Self {
+        Ok(Self::empty(dir, options))
+    }
+
+    /// A writer of `dir` that has written nothing yet.
+    fn empty(dir: &Path, options: WriterOptions) -> Self {
+        Self {
             dir: dir.to_owned(),
             options,
             current: None,
@@ -181,7 +186,7 @@ impl Writer {
             older: VecDeque::new(),
             ball_seen: false,
             summary: WriteSummary::default(),
-        })
+        }
     }
 
     /// Continues the recording in `dir`, as a recorder restarted in place does: its torn last
@@ -192,15 +197,7 @@ impl Writer {
     pub fn resume(dir: &Path, options: WriterOptions) -> Result<(Self, Vec<Tear>), CreateError> {
         let mut writer = match Self::create(dir, options) {
             Ok(writer) => return Ok((writer, Vec::new())),
-            Err(CreateError::Exists(_)) => Self {
-                dir: dir.to_owned(),
-                options,
-                current: None,
-                next_number: 0,
-                older: VecDeque::new(),
-                ball_seen: false,
-                summary: WriteSummary::default(),
-            },
+            Err(CreateError::Exists(_)) => Self::empty(dir, options),
             Err(error) => return Err(error),
         };
         let unreadable = |source| CreateError::Unreadable {
