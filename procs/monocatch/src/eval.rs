@@ -73,9 +73,11 @@ pub struct EvalArgs {
     /// real C4G) or `tolerate:N` (N misses in a row before one); the launch file's by default.
     #[arg(long, requires = "realtime")]
     c4g_policy: Option<String>,
-    /// With --realtime: swap the estimator for a new instance of this implementation during
-    /// each throw, as `monocatch ctl swap estimator --impl` does (the hot swap under test).
-    #[arg(long, value_name = "IMPL", requires = "realtime")]
+    /// Swap the estimator for a new instance of this implementation during each throw, as
+    /// `monocatch ctl swap estimator --impl` does (the hot swap under test): in real time
+    /// through the supervisor, in lockstep by the replacement's own adoption of the measurement
+    /// history, at once.
+    #[arg(long, value_name = "IMPL")]
     swap_estimator: Option<Implementation>,
     /// With --swap-estimator: how long after each throw's first estimate (s).
     #[arg(long, default_value_t = 0.1)]
@@ -143,7 +145,13 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         Some(path) => Scenario::load(path).with_context(|| format!("{}", path.display()))?,
         None => Scenario::default(),
     };
+    anyhow::ensure!(
+        args.swap_after_s.is_finite() && args.swap_after_s >= 0.0,
+        "--swap-after-s {} is not a time after the first estimate",
+        args.swap_after_s
+    );
     let mut config = LockstepConfig::new(args.implementation);
+    config.swap_estimator = args.swap_estimator.map(|i| (i, args.swap_after_s));
     if args.no_outlier_rejection {
         config.estimator.paper.reliability.sigma_factor = f64::INFINITY;
     }
@@ -245,11 +253,6 @@ fn realtime_options(args: &EvalArgs) -> anyhow::Result<realtime::RealtimeOptions
         args.interval_s.is_finite() && args.interval_s > 0.0,
         "--interval-s {} is not a positive duration",
         args.interval_s
-    );
-    anyhow::ensure!(
-        args.swap_after_s.is_finite() && args.swap_after_s >= 0.0,
-        "--swap-after-s {} is not a time after the first estimate",
-        args.swap_after_s
     );
     let interrupted = Arc::new(AtomicBool::new(false));
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {

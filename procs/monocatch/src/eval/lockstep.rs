@@ -16,6 +16,7 @@ use anyhow::Context;
 use controller::{C4gSession, Controller, ControllerConfig, SessionEvent};
 use detector::DetectorConfig;
 use detector::frames::FrameDetector;
+use estimator::paper::MEASUREMENT_CAPACITY;
 use estimator::stream::{ProcessConfig, Tracker};
 use estimator::trajectory::{Implementation, TrajectoryEstimator};
 use grabber::render::{FrameRequest, Renderer, Scene, SceneSample};
@@ -25,8 +26,8 @@ use shared_types::c4g::INIT_PACKET_LEN;
 use shared_types::camera::CameraIntrinsics;
 use shared_types::kinematics::{ClikOptions, ClikTarget, JointVector, SmartSixOnTrack};
 use shared_types::messages::{
-    BallEstimate, BallPhase, CellEvent, CellTruth, Detection, FrameHeader, GripperAction,
-    MotionClass, PixelFormat, Stage, ThrowOutcome,
+    BallEstimate, BallMeasurement, BallPhase, CellEvent, CellTruth, Detection, FrameHeader,
+    GripperAction, MotionClass, PixelFormat, RobotState, Stage, ThrowOutcome,
 };
 use world::cell::{Cell, CellConfig};
 use world::{Scenario, ThrowClass};
@@ -43,6 +44,9 @@ pub(super) const PATH_EVERY_NANOS: u64 = SERIES_EVERY_CYCLES * CYCLE_NANOS;
 pub(super) const AFTER_OUTCOME_NANOS: u64 = 600_000_000;
 /// Time step of the predicted path of [`ThrowSeries`] (s).
 const PREDICTION_STEP_S: f64 = 0.005;
+/// Robot states a replacement estimator finds on the bus when it takes over: 32 ms, more than
+/// the frames in flight need.
+const RECENT_STATES: usize = 16;
 
 /// How the pipeline is modelled around the libraries.
 #[derive(Debug, Clone)]
@@ -69,6 +73,12 @@ pub struct LockstepConfig {
     pub after_outcome_nanos: u64,
     /// Whether each record carries its [`ThrowSeries`] (for a report): some 50 kB a throw.
     pub record_series: bool,
+    /// Swap the estimator for a new instance of this implementation this long (s) after each
+    /// throw's first estimate reached the controller, as the estimator process's replacement
+    /// does in a hot swap: it takes the recent robot states and rebuilds the throw from the
+    /// measurement history ([`Tracker::adopt`]). Here it takes over at once; in real time its
+    /// start-up takes a few hundred milliseconds, during which the old instance goes on.
+    pub swap_estimator: Option<(Implementation, f64)>,
 }
 
 impl LockstepConfig {
@@ -87,6 +97,7 @@ impl LockstepConfig {
             settle_nanos: 400_000_000,
             after_outcome_nanos: AFTER_OUTCOME_NANOS,
             record_series: false,
+            swap_estimator: None,
         }
     }
 }
@@ -139,8 +150,8 @@ pub struct ThrowRecord {
     /// The longest time between two estimates received (s): how long the controller went
     /// without a new one once they came.
     pub longest_estimate_gap_s: Option<f64>,
-    /// When, after the release, the estimator was swapped for another instance (s): real-time
-    /// campaigns with `--swap-estimator` only.
+    /// When, after the release, the estimator was swapped for another instance (s): campaigns
+    /// with `--swap-estimator` only.
     pub estimator_swap_s: Option<f64>,
     /// Frames with the ball detected, from the first estimate's frame to the judgement (or to
     /// a final estimate, after which the estimator rests), that no estimate was received for:
@@ -430,6 +441,11 @@ pub fn run_throw(
     // is constant, so each queue stays in time order.
     let mut detections_in_flight: VecDeque<(u64, Detection)> = VecDeque::new();
     let mut estimates_in_flight: VecDeque<(u64, BallEstimate)> = VecDeque::new();
+    // What a replacement estimator finds on the bus: the measurement history, and the robot
+    // states of the last cycles.
+    let mut history: Vec<BallMeasurement> = Vec::with_capacity(MEASUREMENT_CAPACITY);
+    let mut recent_states: VecDeque<RobotState> = VecDeque::with_capacity(RECENT_STATES);
+    let mut swap_pending = config.swap_estimator;
 
     let mut next_cycle = START_NANOS;
     let mut cycle_count = 0u64;
@@ -529,6 +545,31 @@ pub fn run_throw(
                     cycle_count += 1;
                     // A state the estimator cannot use is its problem, as on the bus.
                     let _ = tracker.robot_state(&state);
+                    if recent_states.len() == RECENT_STATES {
+                        recent_states.pop_front();
+                    }
+                    recent_states.push_back(state);
+                    if let (Some((implementation, after_s)), Some(first_nanos)) =
+                        (swap_pending, record.first_estimate_nanos())
+                        && seconds_after(first_nanos, now) >= after_s
+                    {
+                        swap_pending = None;
+                        let mut replacement = Tracker::new(implementation, &config.estimator)
+                            .context("building the replacement estimator")?;
+                        for state in &recent_states {
+                            let _ = replacement.robot_state(state);
+                        }
+                        let adopted = replacement
+                            .adopt(&history, now)
+                            .context("the replacement estimator's adoption")?;
+                        if let Some(mut estimate) = adopted {
+                            let at = now + config.estimation_latency_nanos;
+                            estimate.trace.mark_emitted(Stage::Estimator, at);
+                            estimates_in_flight.push_back((at, estimate));
+                        }
+                        tracker = replacement;
+                        record.estimator_swap_s = Some(since_release_s(now));
+                    }
                     session
                         .reply(Some(&command.joints), &mut reply)
                         .context("the controller's reply")?
@@ -611,9 +652,15 @@ pub fn run_throw(
         {
             detections_in_flight.pop_front();
             latest_detection = Some(detection);
-            if let Ok(output) = tracker.detection(&detection, due)
-                && let Some(mut estimate) = output.estimate
+            let Ok(output) = tracker.detection(&detection, due) else {
+                continue;
+            };
+            if let Some(measurement) = output.measurement
+                && history.len() < MEASUREMENT_CAPACITY
             {
+                history.push(measurement);
+            }
+            if let Some(mut estimate) = output.estimate {
                 if series.is_some() && at_final.is_none() && estimate.is_final() {
                     at_final = Some(tracker.estimator().clone_box());
                 }
@@ -939,6 +986,52 @@ mod tests {
                 throw.index
             );
         }
+    }
+
+    #[test]
+    fn a_throw_whose_estimator_is_swapped_mid_flight_is_caught_as_without_the_swap() {
+        let scenario = Scenario::default();
+        let index = first_of(&scenario, ThrowClass::Flying);
+        let plain = run_throw(
+            &scenario,
+            index,
+            &LockstepConfig::new(Implementation::Paper),
+        )
+        .expect("the throw");
+        // The nominal throw this test is about: caught without a swap.
+        assert_eq!(plain.outcome, "caught", "{plain:?}");
+        let mut config = LockstepConfig::new(Implementation::Paper);
+        config.swap_estimator = Some((Implementation::Paper, 0.1));
+        let swapped = run_throw(&scenario, index, &config).expect("the swapped throw");
+
+        let first_s = swapped.estimates.first().expect("estimates").received_s;
+        let swap_s = swapped.estimator_swap_s.expect("the swap was made");
+        assert!(
+            swap_s >= first_s + 0.1,
+            "swapped at {swap_s} s, first estimate {first_s} s"
+        );
+        // The replacement took over from the measurement history without missing a frame, and
+        // estimates on: more than a third of the throw's estimates come after the swap.
+        assert!(
+            swapped
+                .estimates
+                .iter()
+                .filter(|e| e.received_s > swap_s)
+                .count()
+                > swapped.estimates.len() / 3,
+            "{swapped:?}"
+        );
+        assert_eq!(swapped.frames_without_estimate, 0, "{swapped:?}");
+        assert_eq!(swapped.outcome, plain.outcome, "{swapped:?}");
+        // Rebuilt from the same measurements, the final catch point is the one without the
+        // swap to within the refinement's tolerance on a few frames' difference.
+        let error = |r: &ThrowRecord| r.final_catch_point_error_m.expect("a final estimate");
+        assert!(
+            (error(&swapped) - error(&plain)).abs() < 0.01,
+            "final catch point error {} m swapped, {} m without",
+            error(&swapped),
+            error(&plain)
+        );
     }
 
     #[test]
