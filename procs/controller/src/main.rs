@@ -225,12 +225,17 @@ impl Loop {
             };
             // Packets queued behind this one mean the loop is late: their predecessors' deadlines
             // have passed, and a reply to them would only carry a stale sequence number. Answer
-            // the newest, cheaply (extrapolated), and count the others.
+            // the newest, cheaply (extrapolated), and count the others: stale, or malformed
+            // when they could not have been taken anyway.
             let (mut len, mut peer, mut late) = (len, peer, false);
             while datagram_waiting(socket) {
                 match socket.recv_from(&mut input) {
                     Ok((newer_len, newer_peer)) => {
-                        self.stats.stale += 1;
+                        if self.session.could_take(len) {
+                            self.stats.stale += 1;
+                        } else {
+                            self.stats.malformed += 1;
+                        }
                         (len, peer, late) = (newer_len, newer_peer, true);
                     }
                     Err(_) => break,

@@ -24,7 +24,7 @@ use shared_types::c4g::{
     AxisMode, AxisRecord, AxisToC4g, CellTransmission, CyclicDecodeError, CyclicHeader,
     EncodeError, INIT_PACKET_LEN, InitDecodeError, InitPacket, MAX_OPEN_AXES, PacketFromC4g,
     PacketToC4g, STATUS_EXIT_FROM_OPEN, SYNC_PACKETS_AFTER_INIT, SYNC_REPLY_LEN, TransmissionError,
-    reply_sequence,
+    cyclic_packet_len, reply_sequence,
 };
 use shared_types::kinematics::{AXES, JointVector};
 
@@ -129,6 +129,16 @@ impl C4gSession {
             exit_requested: false,
             last_target_rev: [None; AXES],
         }
+    }
+
+    /// Whether a packet of `len` bytes could be one the session takes now: in the cyclic
+    /// exchange a cyclic packet of its axes or an init packet (a restart), before it anything.
+    /// A packet skipped unread because a newer one is queued behind it is stale if it could,
+    /// malformed if it could not.
+    pub fn could_take(&self, len: usize) -> bool {
+        !matches!(self.state, SessionState::Cyclic)
+            || len == INIT_PACKET_LEN
+            || len == cyclic_packet_len(self.open_axes)
     }
 
     /// Where the exchange is.

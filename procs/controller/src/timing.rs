@@ -10,11 +10,11 @@ const MAX_NANOS: u64 = 1_000_000_000;
 pub struct CycleStats {
     period: Histogram<u64>,
     compute: Histogram<u64>,
-    /// Packets the session refused.
+    /// Packets the session refused, or could not have taken when they were dropped as stale.
     pub malformed: u64,
     /// Cycles answered with the extrapolated command because they started late.
     pub extrapolated: u64,
-    /// Packets dropped unanswered because a newer one was already queued.
+    /// Well-formed packets dropped unanswered because a newer one was already queued.
     pub stale: u64,
     /// Times the C4G stopped sending in the cyclic exchange.
     pub drive_offs: u64,

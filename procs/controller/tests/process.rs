@@ -227,7 +227,8 @@ fn the_process_answers_every_cycle_survives_bad_packets_and_leaves_open_mode_on_
         sleep_until_nanos(deadline);
         if malformed_at.contains(&cycle) {
             // A runt or a cyclic packet of the wrong length, alone in its cycle: refused,
-            // counted, not answered.
+            // counted, not answered; counted as malformed too when the process, late on a
+            // loaded machine, finds the next packet queued behind it and skips it unread.
             if cycle % 2 == 0 {
                 c4g.send(&[1, 2, 3]);
             } else {

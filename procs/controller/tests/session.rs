@@ -153,9 +153,16 @@ fn handshake_echoes_sync_and_init_then_answers_cycles() {
     let mut peer = ScriptedC4g::new(start);
     let mut sut = C4gSession::new();
     let mut out = vec![0u8; INIT_PACKET_LEN];
+    // Before the cyclic exchange any packet may be a sync packet.
+    assert!(sut.could_take(3));
     handshake(&mut sut, &mut peer, &mut out);
     assert_relative_eq!(sut.cycle_secs(), 0.002);
     assert_eq!(sut.transmission(), Some(&transmission()));
+    // In it, a cyclic packet of the seven axes, or an init packet (a restart), and nothing else.
+    assert!(sut.could_take(cyclic_packet_len(AXES)));
+    assert!(sut.could_take(INIT_PACKET_LEN));
+    assert!(!sut.could_take(cyclic_packet_len(AXES) + 5));
+    assert!(!sut.could_take(3));
 }
 
 #[test]
