@@ -1,5 +1,5 @@
 //! Full-frame detection on rendered frames with known truth: detection rate, no detection
-//! without a ball, several balls, and the pyramid against the full search.
+//! without a ball, several balls, the pyramid against the full search, and the weak-fit rule.
 
 mod common;
 
@@ -136,4 +136,54 @@ fn row_pitch_is_honoured_and_bad_inputs_are_refused() {
     // Images smaller than the smallest circle hold none.
     let tiny = GreyImage::new(&pixels, 15, 15, W).unwrap();
     assert!(sut.detect_full_frame(&tiny).unwrap().is_empty());
+}
+
+/// The weak-fit rule of the full-frame search: a candidate whose response is below
+/// `response_clear` must also fit its contour within `weak_max_residual_px`. With every response
+/// counted weak (`response_clear` 1, the response's maximum), a residual bound below the ball's own fit residual refuses it and one above
+/// admits it.
+#[test]
+fn a_weak_full_frame_candidate_is_kept_only_if_its_contour_fits_within_the_bound() {
+    let mut rng = ChaCha8Rng::seed_from_u64(14);
+    let background = Background::random(&mut rng, W, H);
+    let (x, y, r) = (120.3, 90.6, 12.4);
+    let ball = Ball::random(&mut rng, x, y, r, 0.0);
+    let conditions = random_conditions(&mut rng);
+    let pixels = render(&mut rng, W, H, &background, &[ball], &conditions);
+    let image = GreyImage::new(&pixels, W, H, W).unwrap();
+    let on_the_ball = |circle: &detector::Circle| {
+        (circle.x_px - x).hypot(circle.y_px - y) < 1.0 && (circle.radius_px - r).abs() < 1.0
+    };
+
+    // The ball's own fit, with the default rule.
+    let mut sut = Detector::new(DetectorConfig::default(), W, H).unwrap();
+    let found = *sut
+        .detect(&image, 0)
+        .unwrap()
+        .circles
+        .first()
+        .expect("the ball");
+    assert!(on_the_ball(&found), "{found:?} for {ball:?}");
+    let residual_px = found.fit_residual_px.expect("a sub-pixel fit");
+
+    let weak = |bound_px: f64| DetectorConfig {
+        response_clear: 1.0,
+        weak_max_residual_px: bound_px,
+        ..DetectorConfig::default()
+    };
+    let mut strict = Detector::new(weak(0.5 * residual_px), W, H).unwrap();
+    let refused = strict.detect(&image, 0).unwrap();
+    assert_eq!(refused.search, SearchKind::FullFrame);
+    assert!(
+        !refused.circles.iter().any(on_the_ball),
+        "a fit of {residual_px} px passed a bound of half that: {:?}",
+        refused.circles
+    );
+    let mut lenient = Detector::new(weak(2.0 * residual_px), W, H).unwrap();
+    let admitted = lenient.detect(&image, 0).unwrap();
+    assert!(
+        admitted.circles.first().is_some_and(on_the_ball),
+        "{:?}",
+        admitted.circles
+    );
 }
