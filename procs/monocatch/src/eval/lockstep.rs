@@ -441,8 +441,8 @@ pub fn run_throw(
     // is constant, so each queue stays in time order.
     let mut detections_in_flight: VecDeque<(u64, Detection)> = VecDeque::new();
     let mut estimates_in_flight: VecDeque<(u64, BallEstimate)> = VecDeque::new();
-    // What a replacement estimator finds on the bus: the measurement history, and the robot
-    // states of the last cycles.
+    // What a replacement estimator finds on the bus, kept while a swap is to come: the
+    // measurement history, and the robot states of the last cycles.
     let mut history: Vec<BallMeasurement> = Vec::with_capacity(MEASUREMENT_CAPACITY);
     let mut recent_states: VecDeque<RobotState> = VecDeque::with_capacity(RECENT_STATES);
     let mut swap_pending = config.swap_estimator;
@@ -545,10 +545,12 @@ pub fn run_throw(
                     cycle_count += 1;
                     // A state the estimator cannot use is its problem, as on the bus.
                     let _ = tracker.robot_state(&state);
-                    if recent_states.len() == RECENT_STATES {
-                        recent_states.pop_front();
+                    if swap_pending.is_some() {
+                        if recent_states.len() == RECENT_STATES {
+                            recent_states.pop_front();
+                        }
+                        recent_states.push_back(state);
                     }
-                    recent_states.push_back(state);
                     if let (Some((implementation, after_s)), Some(first_nanos)) =
                         (swap_pending, record.first_estimate_nanos())
                         && seconds_after(first_nanos, now) >= after_s
@@ -656,6 +658,7 @@ pub fn run_throw(
                 continue;
             };
             if let Some(measurement) = output.measurement
+                && swap_pending.is_some()
                 && history.len() < MEASUREMENT_CAPACITY
             {
                 history.push(measurement);
