@@ -1,4 +1,4 @@
-//! Configuration of the cell that every process reads: the camera and the layout of the cell.
+//! Configuration of the cell that every process reads: the camera.
 //!
 //! One TOML file, typed, unknown keys refused; every key has a default that reproduces the
 //! paper's set-up, so an empty file is a valid configuration. An error names the file, the key and
@@ -10,39 +10,12 @@ use serde::Deserialize;
 
 use crate::camera::CameraIntrinsics;
 
-/// Where things are in the cell (world frame, z up, metres; see the crate docs).
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct CellLayout {
-    /// Height of the floor (m). The bounce and rolling models need it (paper V-B, V-D).
-    pub floor_height_m: f64,
-    /// Gravity's magnitude (m/s²); it acts along −z.
-    pub gravity_mps2: f64,
-    /// Goal line for rolling balls (paper V-D): the line `x = goal_line_x_m` on the floor.
-    pub goal_line_x_m: f64,
-    /// Height above the floor at which the gripper waits for a rolling ball (m).
-    pub rolling_catch_height_m: f64,
-}
-
-impl Default for CellLayout {
-    fn default() -> Self {
-        Self {
-            floor_height_m: 0.0,
-            gravity_mps2: 9.81,
-            goal_line_x_m: 0.9,
-            rolling_catch_height_m: 0.06,
-        }
-    }
-}
-
 /// The configuration of the cell.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CellConfig {
     /// The arm's camera.
     pub camera: CameraIntrinsics,
-    /// The layout of the cell.
-    pub layout: CellLayout,
 }
 
 /// A configuration could not be read.
@@ -116,7 +89,6 @@ impl CellConfig {
             ("camera.focal_x_px", camera.focal_x_px),
             ("camera.focal_y_px", camera.focal_y_px),
             ("camera.frame_rate_hz", camera.frame_rate_hz),
-            ("layout.gravity_mps2", self.layout.gravity_mps2),
         ] {
             if !(value.is_finite() && value > 0.0) {
                 return Err(invalid(key, format!("must be positive, got {value}")));
@@ -169,8 +141,8 @@ mod tests {
     #[test]
     fn wrong_type_is_named() {
         let error =
-            CellConfig::from_toml("[layout]\nfloor_height_m = \"low\"\n", "cell.toml").unwrap_err();
-        assert!(error.to_string().contains("floor_height_m"), "{error}");
+            CellConfig::from_toml("[camera]\nframe_rate_hz = \"fast\"\n", "cell.toml").unwrap_err();
+        assert!(error.to_string().contains("frame_rate_hz"), "{error}");
     }
 
     #[test]

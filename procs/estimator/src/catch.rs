@@ -20,7 +20,8 @@ pub struct CatchConfig {
     /// estimator process replaces it with V-E's selection on the arm's joints
     /// ([`crate::select`]); this catch serves the offline command and the end of refinement.
     pub catch_plane_x_m: f64,
-    /// The goal line `x = goal_line_x_m` (m) on the floor where a rolling ball is caught (V-D).
+    /// The goal line `x = goal_line_x_m` (m) on the floor where a rolling ball is caught (V-D);
+    /// default 1.2, the cell's (the arm's level catch pose near the floor needs it there).
     pub goal_line_x_m: f64,
     /// The gripper's closing time (s): refinement stops when the predicted catch is this close.
     pub gripper_closing_secs: f64,
@@ -34,7 +35,7 @@ impl Default for CatchConfig {
     fn default() -> Self {
         Self {
             catch_plane_x_m: 0.8,
-            goal_line_x_m: 0.8,
+            goal_line_x_m: 1.2,
             gripper_closing_secs: 0.1,
             horizon_secs: 3.0,
             search_step_secs: 0.01,

@@ -185,7 +185,9 @@ pub struct ArmWorkspace {
     pub base_in_world: [f64; 3],
     /// Centre of the reachable sphere (m): the shoulder, 0.45 m above the base.
     pub reach_centre_in_world: [f64; 3],
-    /// Radius of the reachable sphere (m): a Smart-Six reaches ≈ 1.4 m.
+    /// Radius of the sphere the grasp centre reaches (m): a Smart-Six's wrist reaches ≈ 1.4 m,
+    /// and the grasp centre lies 0.22 m beyond the flange (camera 0.10 m, grasp 0.12 m), so 1.6.
+    /// The arm's level pose over the floor at the goal line is inside it.
     pub reach_radius_m: f64,
 }
 
@@ -194,7 +196,7 @@ impl Default for ArmWorkspace {
         Self {
             base_in_world: [0.0, 0.0, 0.4],
             reach_centre_in_world: [0.0, 0.0, 0.85],
-            reach_radius_m: 1.4,
+            reach_radius_m: 1.6,
         }
     }
 }
@@ -348,7 +350,9 @@ impl Default for BouncingThrows {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RollingThrows {
-    /// The goal line in the arm's workspace, the line x = this on the floor (m).
+    /// The goal line in the arm's workspace, the line x = this on the floor (m); default 1.2.
+    /// The catch there (V-D) holds the camera 5 cm off the floor with a level axis, 12 cm short
+    /// of the ball: the arm reaches that pose only for a camera between x = 0.9 and 1.3 m.
     pub goal_line_x_m: f64,
     /// Where along the goal line the ball is aimed (m).
     pub goal_y_m: UniformRange,
@@ -366,7 +370,7 @@ pub struct RollingThrows {
 impl Default for RollingThrows {
     fn default() -> Self {
         Self {
-            goal_line_x_m: 0.8,
+            goal_line_x_m: 1.2,
             goal_y_m: UniformRange::new(-0.5, 0.5),
             arrival_time_s: UniformRange::new(1.3, 1.8),
             roll_fraction: NormalSpread::new(0.6, 0.2),

@@ -182,7 +182,7 @@ fn the_mix_decides_the_kind_of_throw() {
 
 #[test]
 fn a_throw_aimed_out_of_reach_is_reported_as_unreachable() {
-    // Targets 3 m to the side of the arm: far outside a 1.4 m reach.
+    // Targets 3 m to the side of the arm: far outside the 1.6 m reach.
     let g = generator(
         "[mix]\nflying = 1.0\nbouncing = 0.0\nrolling = 0.0\n\
          [flying]\ntarget.x_m = { min = 0.8, max = 0.8 }\ntarget.y_m = { min = 3.0, max = 3.0 }\n\
@@ -190,7 +190,7 @@ fn a_throw_aimed_out_of_reach_is_reported_as_unreachable() {
     );
     let throw = g.throw(0).unwrap();
     assert!(!throw.passes_through_workspace());
-    assert!(throw.closest_to_reach_centre_m > 1.4);
+    assert!(throw.closest_to_reach_centre_m > 1.6);
 }
 
 #[test]

@@ -720,16 +720,20 @@ pub fn run_throw(
 }
 
 /// The ready pose the operator sets before a throw of `class`: the camera where the arm's
-/// default pose puts it, its optical axis on where the ball of that kind is when the detector
-/// first needs it. The camera's field of view (19° × 14°) cannot hold a release from the floor
-/// and one from two metres at once, and a ball lobbed upwards at 4 m/s leaves a view centred on
-/// its release in a few frames, so the operator, as in the paper's campaign (one series per
-/// kind), knows the kind of the next throw:
+/// default pose puts it (for a rolling ball, low over the goal line), its optical axis on where
+/// the ball of that kind is when the detector first needs it. The camera's field of view
+/// (19° × 14°) cannot hold a release from the floor and one from two metres at once, and a ball
+/// lobbed upwards at 4 m/s leaves a view centred on its release in a few frames, so the
+/// operator, as in the paper's campaign (one series per kind), knows the kind of the next
+/// throw:
 /// - flying: a nominal lob (drag-free, from the middle of the thrower's release region to the
 ///   middle of the target box in the middle flight time) [`FIRST_SIGHT_S`] after release, so
 ///   the high releases rise through the image rather than out of it;
 /// - bouncing: the middle of its release heights, as it is thrown down towards the bounce;
-/// - rolling: the floor where it is released.
+/// - rolling: the floor where it is released, from [`ROLLING_WATCH_HEIGHT_M`] above the goal
+///   line. The catch (V-D) has the camera a few centimetres off the floor with a level axis:
+///   from the default pose, 1.2 m up, that is more than 2 s of travel at the controller's
+///   Cartesian speed limit, and a rolling ball arrives 1.3–1.8 s after release.
 ///
 /// This uses what the operator knows of the thrower, never the throw itself.
 pub(super) fn watch_pose(
@@ -763,7 +767,11 @@ pub(super) fn watch_pose(
         }
         ThrowClass::Bouncing | ThrowClass::Rolling => release,
     };
-    let camera = robot.world_from_camera(default_joints).translation.vector;
+    let mut camera = robot.world_from_camera(default_joints).translation.vector;
+    if class == ThrowClass::Rolling {
+        camera.x = scenario.rolling.goal_line_x_m;
+        camera.z = scenario.floor_height_m + ROLLING_WATCH_HEIGHT_M;
+    }
     let target = ClikTarget::CameraPositionAndAxis {
         position_in_world: Point3::from(camera),
         approach_in_world: Unit::new_normalize(watch - camera),
@@ -773,6 +781,13 @@ pub(super) fn watch_pose(
         .map_err(|e| anyhow::anyhow!("no ready pose watching {watch:?}: {e}"))?;
     Ok(solution.q)
 }
+
+/// Height of the camera above the floor while it waits for a rolling ball (m): low, so the
+/// arm has little to descend to the catch, yet high enough that its rays meet the floor at an
+/// angle (2° at the release, 5 m away), which is what places a ball on the floor (V-D). Over 30
+/// rolling throws in lockstep, 0.15, 0.2 and 0.25 m caught 25, 27 and 23 (`monocatch eval
+/// --class rolling --throws 30 --first 200`); from 5 cm the floor positions are metres off.
+const ROLLING_WATCH_HEIGHT_M: f64 = 0.2;
 
 /// How long after release a flying throw's ball should cross the middle of the image: the first
 /// detection's frames, about 14 at 140 fps.
@@ -986,6 +1001,53 @@ mod tests {
             assert!(
                 in_view >= 20,
                 "throw {}: {in_view} of its first 28 frames in view",
+                throw.index
+            );
+        }
+    }
+
+    #[test]
+    fn from_the_rolling_ready_pose_every_rolling_throw_has_a_reachable_catch_on_the_goal_line() {
+        let scenario = Scenario::default();
+        let robot = SmartSixOnTrack::default();
+        let cell = CellConfig::default();
+        let ready = watch_pose(
+            &robot,
+            &scenario,
+            ThrowClass::Rolling,
+            &cell.arm.initial_joints,
+        )
+        .expect("a ready pose");
+        let controller = ControllerConfig::default();
+        let goal_x_m = scenario.rolling.goal_line_x_m;
+        let generator = world::ThrowGenerator::new(scenario.clone()).expect("the scenario");
+        let rolling = (0..)
+            .map(|i| generator.throw(i).expect("a throw"))
+            .filter(|throw| throw.class == ThrowClass::Rolling)
+            .take(40);
+        for throw in rolling {
+            // V-D's catch on the cell's own path: the grasp centre on the ball where it crosses
+            // the goal line, the optical axis level and facing the ball, the camera at the
+            // controller's safety height.
+            let crossing_s = throw
+                .trajectory
+                .first_crossing(0.0, |b| b.position_in_world.x - goal_x_m)
+                .expect("the ball reaches the goal line");
+            let ball = throw.trajectory.sample(crossing_s).expect("the ball");
+            let v = ball.velocity_in_world;
+            let axis = Unit::new_normalize(Vector3::new(-v.x, -v.y, 0.0));
+            let mut camera = ball.position_in_world - axis.into_inner() * controller.grasp_offset_m;
+            camera.z = controller.floor_height_m + controller.rolling_camera_height_m;
+            let target = ClikTarget::CameraPositionAndAxis {
+                position_in_world: Point3::from(camera),
+                approach_in_world: axis,
+            };
+            let catch = robot.clik(&target, &ready, &ClikOptions::default());
+            // With the goal line at 0.8 m, as it was, no such pose exists: the level camera
+            // cannot come within 10 cm of the floor there.
+            assert!(
+                catch.is_ok(),
+                "throw {}: no catch pose at {camera:?}: {catch:?}",
                 throw.index
             );
         }
