@@ -184,7 +184,7 @@ fn main() -> anyhow::Result<()> {
             // The states of a backlog of frames must not be overwritten while it is worked off.
             drain_states(&states, &mut tracker, &mut bad_states)?;
             let received_nanos = monotonic_nanos();
-            match tracker.detection(&detection, received_nanos) {
+            match tracker.detection(&detection) {
                 Ok(output) => {
                     if let Some(m) = &output.measurement {
                         measurements.publish(m)?;

@@ -11,10 +11,19 @@
 //! absent again, so the ball in the gripper starts no throw) or when the ball is lost (absent for
 //! `absence_ms`).
 //!
+//! **Time.** An estimate is made as of `estimate_delay_ms` after its frame's exposure ended,
+//! not as of the clock: the catch point selection, the commitment to a catch and the end of
+//! refinement all measure the time left to the catch from there, and the selection starts from
+//! the arm's newest robot state of that time. The estimates are then a function of the
+//! detections and robot states alone: a replay of them, at any speed and however long after
+//! the recording, reproduces the estimates made live.
+//!
 //! **Hot swap.** A replacement estimator reads the measurement history that the running one
 //! publishes ([`Tracker::adopt`]): if the newest throw in it is still going on, it rebuilds the
 //! estimator from those measurements (and its own of the same throw, if it already took some) and
 //! carries on with that throw.
+
+use std::collections::VecDeque;
 
 use nalgebra::{Isometry3, Point2, Point3};
 use serde::Deserialize;
@@ -49,6 +58,10 @@ pub struct StreamConfig {
     pub pose_history_len: usize,
     /// A throw ends when the ball has been absent this long, and the next starts after it (ms).
     pub absence_ms: f64,
+    /// An estimate is made as of this long after its frame's exposure ended (ms; module docs):
+    /// the pipeline's usual delay to the estimator, the sensor's 4 ms readout and 1 ms of
+    /// detection.
+    pub estimate_delay_ms: f64,
 }
 
 impl Default for StreamConfig {
@@ -58,6 +71,7 @@ impl Default for StreamConfig {
             max_pose_extrapolation_ms: 4.0,
             pose_history_len: 512,
             absence_ms: 150.0,
+            estimate_delay_ms: 5.0,
         }
     }
 }
@@ -174,10 +188,11 @@ pub struct Tracker {
     throw_measurements: Vec<BallMeasurement>,
     scratch: Vec<Measurement>,
     sequence: u64,
-    /// V-E's catch point selection, on the arm's latest measured joints.
+    /// V-E's catch point selection, on the arm's measured joints.
     selector: CatchSelector,
-    /// The latest measured joint positions and velocities.
-    arm: Option<(JointVector, JointVector)>,
+    /// The measured joint positions and velocities with their stamps (ns), oldest first, as
+    /// many as the poses.
+    arm: VecDeque<(u64, JointVector, JointVector)>,
     /// The catch time selected for this throw (s since `t₀`).
     selected_catch_secs: Option<f64>,
     /// Whether it is too close to be moved.
@@ -311,7 +326,7 @@ impl Tracker {
             scratch: Vec::with_capacity(MEASUREMENT_CAPACITY),
             sequence: 0,
             selector: CatchSelector::new(SmartSixOnTrack::default(), config.selection),
-            arm: None,
+            arm: VecDeque::with_capacity(stream.pose_history_len.max(2)),
             selected_catch_secs: None,
             catch_committed: false,
         })
@@ -347,19 +362,31 @@ impl Tracker {
             JointVector::from(state.joint_velocities),
         );
         if q.iter().chain(q_dot.iter()).all(|v| v.is_finite()) {
-            self.arm = Some((q, q_dot));
+            if self.arm.len() == self.arm.capacity() {
+                self.arm.pop_front();
+            }
+            self.arm.push_back((state.stamp_nanos, q, q_dot));
         }
         Ok(())
     }
 
+    /// The arm's newest measured joints stamped no later than `at_nanos`.
+    fn arm_at(&self, at_nanos: u64) -> Option<(JointVector, JointVector)> {
+        self.arm
+            .iter()
+            .rev()
+            .find(|(stamp, ..)| *stamp <= at_nanos)
+            .map(|&(_, q, q_dot)| (q, q_dot))
+    }
+
     /// V-E: the catch point of a flight estimate becomes the best-conditioned point of its path
-    /// the arm reaches in time, selected from the arm's latest joints, while the catch is more
+    /// the arm reaches in time, selected from the arm's joints at `now_nanos`, while the catch is more
     /// than `commit_secs` away; from then on the catch time stays and only the ball's predicted
     /// state at it follows the estimates. A rolling ball keeps its goal-line catch (V-D), and an
     /// estimate keeps the estimator's own catch while no robot state or no reachable point is
     /// known.
-    fn select_catch(&mut self, estimate: &mut Estimate, now_secs: f64) {
-        let Some((q, q_dot)) = self.arm else {
+    fn select_catch(&mut self, estimate: &mut Estimate, now_nanos: u64, now_secs: f64) {
+        let Some((q, q_dot)) = self.arm_at(now_nanos) else {
             return;
         };
         if estimate.motion == MotionClass::Rolling {
@@ -439,13 +466,13 @@ impl Tracker {
         message
     }
 
-    /// Takes one detection; `now_nanos` is the time it is processed. The trace of the estimate
-    /// is the detection's: the caller marks [`Stage::Estimator`](shared_types::messages::Stage).
-    pub fn detection(
-        &mut self,
-        detection: &Detection,
-        now_nanos: u64,
-    ) -> Result<FrameOutput, StreamError> {
+    /// Takes one detection, as of `estimate_delay_ms` after its exposure ended (module docs).
+    /// The trace of the estimate is the detection's: the caller marks
+    /// [`Stage::Estimator`](shared_types::messages::Stage).
+    pub fn detection(&mut self, detection: &Detection) -> Result<FrameOutput, StreamError> {
+        let now_nanos = detection
+            .exposure_end_nanos
+            .saturating_add(ms_to_nanos(self.config.estimate_delay_ms).max(0) as u64);
         let frame = detection.frame_sequence;
         let mid_nanos =
             exposure_midpoint_nanos(detection.exposure_start_nanos, detection.exposure_end_nanos);
@@ -515,7 +542,7 @@ impl Tracker {
             .update(&[measurement], now_secs)
             .map_err(|source| StreamError::Refused { frame, source })?;
         if let Some(estimate) = estimate.as_mut() {
-            self.select_catch(estimate, now_secs);
+            self.select_catch(estimate, now_nanos, now_secs);
         }
         let message = BallMeasurement {
             frame_sequence: frame,
@@ -609,7 +636,7 @@ impl Tracker {
         self.selected_catch_secs = None;
         self.catch_committed = false;
         if let Some(estimate) = estimate.as_mut() {
-            self.select_catch(estimate, now_secs);
+            self.select_catch(estimate, now_nanos, now_secs);
         }
         self.throw_measurements.clear();
         self.throw_measurements.extend_from_slice(&merged);

@@ -78,12 +78,15 @@ fn estimates_converge_on_the_catch_point_and_a_replacement_takes_over_mid_throw(
     let camera = CameraIntrinsics::default();
     let mut rng = ChaCha8Rng::seed_from_u64(77);
     let noise = Normal::new(0.0, 0.2).unwrap();
-    // Stamps start ahead of the clock, so the estimator's "now" stays before the catch however
-    // slowly a loaded machine streams the frames, and the estimate never becomes final.
+    // Stamps start ahead of the clock, so the replacement, which judges from the clock whether
+    // the throw in its history is still going on, takes it over however slowly a loaded machine
+    // streams the frames.
     let origin_nanos = monotonic_nanos() + 3_000_000_000;
     let pose_at = |t: f64| look_at(camera_centre(t), throw.position((t - 0.02).max(0.0)));
-    let frames = ((throw.catch_secs - 0.15) * 140.0) as u64;
-    let swap_at = 90;
+    // The frames end 0.25 s before the catch: the estimates, made as of their frames' times,
+    // never become final (V-E's selection chooses a catch up to 0.1 s before this one).
+    let frames = ((throw.catch_secs - 0.25) * 140.0) as u64;
+    let swap_at = 80;
     let mut next_state_nanos = origin_nanos - 100_000_000;
     let mut cycle = 0;
     let mut received: Vec<BallEstimate> = Vec::new();

@@ -80,7 +80,7 @@ fn the_camera_pose_is_taken_at_the_exposure_midpoint_plus_the_latency_offset() {
         feed_sliding_states(&mut sut, ORIGIN_NANOS + 200_000_000);
         let mid_nanos = ORIGIN_NANOS + 100_300_000;
         let out = sut
-            .detection(&detection(0, mid_nanos, Some((250.0, 180.0))), mid_nanos)
+            .detection(&detection(0, mid_nanos, Some((250.0, 180.0))))
             .unwrap();
         let m = out.measurement.expect("a measurement");
         assert_eq!(m.stamp_nanos, mid_nanos);
@@ -104,7 +104,7 @@ fn a_throw_ends_when_the_ball_is_lost_and_the_next_starts_after_its_absence() {
     // Ball in frames 0–19, absent in 20–49 (214 ms), back from 50 on.
     for k in 0..60 {
         let pixel = (!(20..50).contains(&k)).then_some((250.0 + k as f64, 180.0));
-        let out = sut.detection(&detection(k, mid(k), pixel), mid(k)).unwrap();
+        let out = sut.detection(&detection(k, mid(k), pixel)).unwrap();
         if let Some(m) = out.measurement {
             starts.push((k, m.throw_start_nanos));
         }
@@ -190,7 +190,7 @@ impl SyntheticThrow {
             let until = cycle_of(k) + 2;
             self.states(tracker, next_cycle, until);
             next_cycle = until;
-            let result = tracker.detection(&self.detection(k), Self::mid(k)).unwrap();
+            let result = tracker.detection(&self.detection(k)).unwrap();
             out.extend(result.measurement);
         }
         out
@@ -259,9 +259,7 @@ fn with_the_arms_joints_the_catch_is_a_reachable_point_of_the_path_in_front_of_t
         let until = cycle_of(k) + 2;
         synthetic.states(&mut sut, next_cycle, until);
         next_cycle = until;
-        let output = sut
-            .detection(&synthetic.detection(k), SyntheticThrow::mid(k))
-            .unwrap();
+        let output = sut.detection(&synthetic.detection(k)).unwrap();
         last = output.estimate.or(last);
     }
     let estimate = last.expect("estimates after 45 frames");
@@ -309,4 +307,51 @@ fn a_final_estimate_ends_the_throw_and_the_ball_is_ignored_until_it_was_absent()
     let next = synthetic.feed(&mut sut, 90..92);
     assert_eq!(next.len(), 2);
     assert_eq!(next[0].throw_start_nanos, SyntheticThrow::mid(90));
+}
+
+#[test]
+fn the_estimates_depend_on_the_detections_and_robot_states_not_on_when_they_arrive() {
+    let synthetic = SyntheticThrow::new(5);
+    let config = ProcessConfig::default();
+    // The arm turns on its base and its shoulder while the camera follows the ball, so the
+    // selection's start (the arm's joints) changes from frame to frame.
+    let moving_state = |c: u64| {
+        let stamp = ORIGIN_NANOS + c * 2_000_000;
+        let t = (stamp - ORIGIN_NANOS) as f64 * 1e-9;
+        let mut s = state(c, stamp, &synthetic.pose(t));
+        s.joint_positions[0] = 0.2 * t;
+        s.joint_positions[1] = READY_JOINTS[1] + 0.1 * t;
+        s.joint_velocities[0] = 0.2;
+        s.joint_velocities[1] = 0.1;
+        s
+    };
+    let cycle_of = |k: u64| (SyntheticThrow::mid(k) - ORIGIN_NANOS) / 2_000_000;
+    let frames = 0..80;
+    // Live: each frame's detection right after the states of its exposure.
+    let mut live = Tracker::new(Implementation::Paper, &config).unwrap();
+    let mut live_estimates = Vec::new();
+    let mut next_cycle = 0;
+    for k in frames.clone() {
+        let until = cycle_of(k) + 2;
+        for c in next_cycle..until {
+            live.robot_state(&moving_state(c)).unwrap();
+        }
+        next_cycle = until;
+        live_estimates.extend(live.detection(&synthetic.detection(k)).unwrap().estimate);
+    }
+    // A replay whose states all come first (the whole throw's, and a while beyond it).
+    let mut replay = Tracker::new(Implementation::Paper, &config).unwrap();
+    for c in 0..cycle_of(frames.end) + 100 {
+        replay.robot_state(&moving_state(c)).unwrap();
+    }
+    let replayed: Vec<_> = frames
+        .filter_map(|k| replay.detection(&synthetic.detection(k)).unwrap().estimate)
+        .collect();
+    assert!(
+        live_estimates.len() > 30,
+        "{} estimates",
+        live_estimates.len()
+    );
+    assert!(live_estimates.iter().all(|e| e.has_catch_point()));
+    assert_eq!(replayed, live_estimates);
 }

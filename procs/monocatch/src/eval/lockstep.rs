@@ -654,7 +654,7 @@ pub fn run_throw(
         {
             detections_in_flight.pop_front();
             latest_detection = Some(detection);
-            let Ok(output) = tracker.detection(&detection, due) else {
+            let Ok(output) = tracker.detection(&detection) else {
                 continue;
             };
             if let Some(measurement) = output.measurement
