@@ -961,25 +961,31 @@ mod tests {
             .expect("every class is thrown")
     }
 
-    #[test]
-    fn from_the_flying_ready_pose_every_flying_throw_is_in_view_for_most_of_its_first_frames() {
+    /// The default scenario, the ready pose for `class`, and the first 40 throws of that kind.
+    fn ready_pose_and_throws(class: ThrowClass) -> (Scenario, JointVector, Vec<world::Throw>) {
         let scenario = Scenario::default();
-        let robot = SmartSixOnTrack::default();
         let cell = CellConfig::default();
         let ready = watch_pose(
-            &robot,
+            &SmartSixOnTrack::default(),
             &scenario,
-            ThrowClass::Flying,
+            class,
             &cell.arm.initial_joints,
         )
         .expect("a ready pose");
-        let world_from_camera = robot.world_from_camera(&ready);
-        let camera = LockstepConfig::new(Implementation::Paper).camera;
         let generator = world::ThrowGenerator::new(scenario.clone()).expect("the scenario");
-        let flying = (0..)
+        let throws = (0..)
             .map(|i| generator.throw(i).expect("a throw"))
-            .filter(|throw| throw.class == ThrowClass::Flying)
-            .take(40);
+            .filter(|throw| throw.class == class)
+            .take(40)
+            .collect();
+        (scenario, ready, throws)
+    }
+
+    #[test]
+    fn from_the_flying_ready_pose_every_flying_throw_is_in_view_for_most_of_its_first_frames() {
+        let (scenario, ready, flying) = ready_pose_and_throws(ThrowClass::Flying);
+        let world_from_camera = SmartSixOnTrack::default().world_from_camera(&ready);
+        let camera = LockstepConfig::new(Implementation::Paper).camera;
         for throw in flying {
             // Frames of the first 0.2 s with the whole ball inside the image.
             let in_view = (0..28)
@@ -1008,23 +1014,10 @@ mod tests {
 
     #[test]
     fn from_the_rolling_ready_pose_every_rolling_throw_has_a_reachable_catch_on_the_goal_line() {
-        let scenario = Scenario::default();
+        let (scenario, ready, rolling) = ready_pose_and_throws(ThrowClass::Rolling);
         let robot = SmartSixOnTrack::default();
-        let cell = CellConfig::default();
-        let ready = watch_pose(
-            &robot,
-            &scenario,
-            ThrowClass::Rolling,
-            &cell.arm.initial_joints,
-        )
-        .expect("a ready pose");
         let controller = ControllerConfig::default();
         let goal_x_m = scenario.rolling.goal_line_x_m;
-        let generator = world::ThrowGenerator::new(scenario.clone()).expect("the scenario");
-        let rolling = (0..)
-            .map(|i| generator.throw(i).expect("a throw"))
-            .filter(|throw| throw.class == ThrowClass::Rolling)
-            .take(40);
         for throw in rolling {
             // V-D's catch on the cell's own path: the grasp centre on the ball where it crosses
             // the goal line, the optical axis level and facing the ball, the camera at the
