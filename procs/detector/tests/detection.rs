@@ -140,8 +140,8 @@ fn row_pitch_is_honoured_and_bad_inputs_are_refused() {
 
 /// The weak-fit rule of the full-frame search: a candidate whose response is below
 /// `response_clear` must also fit its contour within `weak_max_residual_px`. With every response
-/// counted weak (`response_clear` 1, the response's maximum), a residual bound below the ball's own fit residual refuses it and one above
-/// admits it.
+/// counted weak (`response_clear` 1, the response's maximum), a residual bound below the ball's
+/// own fit residual refuses it and one above admits it.
 #[test]
 fn a_weak_full_frame_candidate_is_kept_only_if_its_contour_fits_within_the_bound() {
     let mut rng = ChaCha8Rng::seed_from_u64(14);

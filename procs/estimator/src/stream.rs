@@ -380,9 +380,9 @@ impl Tracker {
     }
 
     /// V-E: the catch point of a flight estimate becomes the best-conditioned point of its path
-    /// the arm reaches in time, selected from the arm's joints at `now_nanos`, while the catch is more
-    /// than `commit_secs` away; from then on the catch time stays and only the ball's predicted
-    /// state at it follows the estimates. A rolling ball keeps its goal-line catch (V-D), and an
+    /// the arm reaches in time, selected from the arm's joints at `now_nanos`, while the catch
+    /// is more than `commit_secs` away; from then on the catch time stays and only the ball's
+    /// predicted state at it follows the estimates. A rolling ball keeps its goal-line catch (V-D), and an
     /// estimate keeps the estimator's own catch while no robot state or no reachable point is
     /// known.
     fn select_catch(&mut self, estimate: &mut Estimate, now_nanos: u64, now_secs: f64) {

@@ -84,7 +84,7 @@ fn estimates_converge_on_the_catch_point_and_a_replacement_takes_over_mid_throw(
     let origin_nanos = monotonic_nanos() + 3_000_000_000;
     let pose_at = |t: f64| look_at(camera_centre(t), throw.position((t - 0.02).max(0.0)));
     // The frames end 0.25 s before the catch: the estimates, made as of their frames' times,
-    // never become final (V-E's selection chooses a catch up to 0.1 s before this one).
+    // never become final (V-E's selection chose this throw's catch about 0.1 s before it).
     let frames = ((throw.catch_secs - 0.25) * 140.0) as u64;
     let swap_at = 80;
     let mut next_state_nanos = origin_nanos - 100_000_000;

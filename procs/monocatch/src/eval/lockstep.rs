@@ -785,8 +785,9 @@ pub(super) fn watch_pose(
 /// Height of the camera above the floor while it waits for a rolling ball (m): low, so the
 /// arm has little to descend to the catch, yet high enough that its rays meet the floor at an
 /// angle (2° at the release, 5 m away), which is what places a ball on the floor (V-D). Over 30
-/// rolling throws in lockstep, 0.15, 0.2 and 0.25 m caught 25, 27 and 23 (`monocatch eval
-/// --class rolling --throws 30 --first 200`); from 5 cm the floor positions are metres off.
+/// rolling throws in lockstep, this constant at 0.15, 0.2 and 0.25 m caught 25, 27 and 23
+/// (`monocatch eval --class rolling --throws 30 --first 200`); from 5 cm the floor positions
+/// are metres off.
 const ROLLING_WATCH_HEIGHT_M: f64 = 0.2;
 
 /// How long after release a flying throw's ball should cross the middle of the image: the first
@@ -1036,8 +1037,8 @@ mod tests {
                 approach_in_world: axis,
             };
             let catch = robot.clik(&target, &ready, &ClikOptions::default());
-            // With the goal line at 0.8 m, as it was, no such pose exists: the level camera
-            // cannot come within 10 cm of the floor there.
+            // With the goal line at 0.8 m, as it was, no such pose exists: CLIK towards it
+            // stops 10 cm short (and no rolling ready pose over that line exists either).
             assert!(
                 catch.is_ok(),
                 "throw {}: no catch pose at {camera:?}: {catch:?}",
