@@ -23,7 +23,7 @@ use core::fmt::Debug;
 use core::time::Duration;
 
 use iceoryx2::node::NodeView;
-use iceoryx2::port::listener::Listener;
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
@@ -429,14 +429,16 @@ impl<T: Message> Subscriber<T> {
         Ok(newest)
     }
 
-    /// Sleeps until a message is buffered or `timeout` passes, then returns the oldest one.
+    /// Sleeps until a message is buffered, `timeout` passes or a signal arrives (the caller
+    /// checks its stop flag), then returns the oldest one.
     pub fn wait(&self, timeout: Duration) -> Result<Option<T>, BusError> {
         if let Some(message) = self.receive()? {
             return Ok(Some(message));
         }
-        self.listener
-            .timed_wait(|_| {}, timeout)
-            .map_err(transfer(self.service, "wait"))?;
+        match self.listener.timed_wait(|_| {}, timeout) {
+            Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
+            Err(error) => return Err(transfer(self.service, "wait")(error)),
+        }
         self.receive()
     }
 
@@ -520,14 +522,16 @@ impl FrameSubscriber {
         Ok(newest.map(|frame| (frame, skipped)))
     }
 
-    /// Sleeps until a frame is buffered or `timeout` passes, then returns the oldest one.
+    /// Sleeps until a frame is buffered, `timeout` passes or a signal arrives, then returns the
+    /// oldest one.
     pub fn wait(&self, timeout: Duration) -> Result<Option<FrameSample>, BusError> {
         if let Some(frame) = self.receive()? {
             return Ok(Some(frame));
         }
-        self.listener
-            .timed_wait(|_| {}, timeout)
-            .map_err(transfer(FRAMES_SERVICE, "wait"))?;
+        match self.listener.timed_wait(|_| {}, timeout) {
+            Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
+            Err(error) => return Err(transfer(FRAMES_SERVICE, "wait")(error)),
+        }
         self.receive()
     }
 
