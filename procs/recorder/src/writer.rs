@@ -311,9 +311,18 @@ impl Writer {
         Ok(())
     }
 
-    fn close_current(&mut self) -> Result<(), AppendError> {
+    /// Closes the segment being written. A full one only has its write-back started: waiting
+    /// for 64 MiB to reach the disk would stall the recording for longer than the subscribers'
+    /// buffers last, and a killed recorder's writes are in the page cache anyway. The last
+    /// one, at `finish`, is waited for.
+    fn close_current(&mut self, wait_for_disk: bool) -> Result<(), AppendError> {
         if let Some(segment) = self.current.take() {
-            segment.map.flush().map_err(io(&segment.path))?;
+            if wait_for_disk {
+                segment.map.flush()
+            } else {
+                segment.map.flush_async()
+            }
+            .map_err(io(&segment.path))?;
             drop(segment.map);
             segment
                 .file
@@ -325,7 +334,7 @@ impl Writer {
     }
 
     fn start_segment(&mut self, now_nanos: u64) -> Result<&mut Segment, AppendError> {
-        self.close_current()?;
+        self.close_current(false)?;
         if let Some(ring_bytes) = self.options.ring_bytes {
             while self.bytes_on_disk() + self.options.segment_bytes > ring_bytes {
                 let Some((path, _)) = self.older.pop_front() else {
@@ -365,7 +374,7 @@ impl Writer {
 
     /// Flushes the mapping and cuts the last segment to its records.
     pub fn finish(mut self) -> Result<WriteSummary, AppendError> {
-        self.close_current()?;
+        self.close_current(true)?;
         Ok(self.summary)
     }
 }
