@@ -5,6 +5,7 @@
 //! Started while another estimator is in the middle of a throw, it reads the measurement history
 //! that one publishes, rebuilds the throw from it and publishes an estimate at once (hot swap).
 
+use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -15,9 +16,11 @@ use clap::Parser;
 use estimator::Implementation;
 use estimator::stream::{ProcessConfig, ThrowEvent, Tracker};
 use iceoryx2::prelude::CallbackProgression;
-use shared_types::bus::{Bus, Subscriber};
+use shared_types::bus::{Bus, Publisher, Subscriber};
 use shared_types::clock::monotonic_nanos;
-use shared_types::messages::{BallMeasurement, Heartbeat, RobotState, Stage};
+use shared_types::messages::{
+    BallEstimate, BallMeasurement, Detection, Heartbeat, RobotState, Stage,
+};
 use shared_types::services::{
     DEFAULT_DOMAIN, DETECTIONS, ESTIMATES, HEARTBEATS, MEASUREMENTS, ROBOT_STATE,
 };
@@ -52,8 +55,13 @@ const HISTORY_BUFFER: usize = 512;
 /// How long after start the history is watched for a throw to take over: the running estimator
 /// publishes its history to a newcomer with its next measurement.
 const JOIN_WINDOW: Duration = Duration::from_secs(2);
-/// How often the history is polled while it is watched.
-const JOIN_POLL: Duration = Duration::from_millis(1);
+/// How often the bus is polled while the history is watched or a detection waits for its
+/// robot states.
+const POLL: Duration = Duration::from_millis(1);
+/// How long a detection waits for the robot states of its time ([`Tracker::has_states_for`])
+/// before it is taken without them: fifty controller cycles, for a controller gone; a live
+/// controller is not that late even on a loaded machine.
+const STATE_WAIT_NANOS: u64 = 100_000_000;
 /// Heartbeat period.
 const HEARTBEAT_PERIOD: Duration = Duration::from_millis(100);
 
@@ -61,6 +69,55 @@ fn load_config(path: &Path) -> anyhow::Result<ProcessConfig> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
     toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+}
+
+/// Where the estimates and measurements go, and what was published.
+struct Outputs {
+    measurements: Publisher<BallMeasurement>,
+    estimates: Publisher<BallEstimate>,
+    published: u64,
+    refused: u64,
+    /// Processing time of the newest estimate, for the heartbeat.
+    last_processing_nanos: u64,
+}
+
+impl Outputs {
+    /// Takes one detection into the tracker and publishes what it gives.
+    fn take(&mut self, tracker: &mut Tracker, detection: &Detection) -> anyhow::Result<()> {
+        let received_nanos = monotonic_nanos();
+        let output = match tracker.detection(detection) {
+            Ok(output) => output,
+            Err(error) => {
+                self.refused += 1;
+                tracing::warn!("detection not used: {error}");
+                return Ok(());
+            }
+        };
+        if let Some(m) = &output.measurement {
+            self.measurements.publish(m)?;
+        }
+        match output.event {
+            Some(ThrowEvent::Started { start_nanos }) => {
+                tracing::info!(start_nanos, "throw started")
+            }
+            Some(ThrowEvent::Finished { start_nanos }) => {
+                tracing::info!(start_nanos, "throw estimate final")
+            }
+            Some(ThrowEvent::Lost { start_nanos }) => tracing::info!(start_nanos, "ball lost"),
+            None => {}
+        }
+        if let Some(mut estimate) = output.estimate {
+            estimate
+                .trace
+                .mark_received(Stage::Estimator, received_nanos);
+            let emitted_nanos = monotonic_nanos();
+            estimate.trace.mark_emitted(Stage::Estimator, emitted_nanos);
+            self.estimates.publish(&estimate)?;
+            self.published += 1;
+            self.last_processing_nanos = emitted_nanos.saturating_sub(received_nanos);
+        }
+        Ok(())
+    }
 }
 
 /// Takes every buffered robot state into the tracker's pose history.
@@ -108,8 +165,13 @@ fn main() -> anyhow::Result<()> {
     let mut history = Some(bus.subscriber(&MEASUREMENTS, HISTORY_BUFFER)?);
     let detections = bus.subscriber(&DETECTIONS, DETECTION_BUFFER)?;
     let states = bus.subscriber(&ROBOT_STATE, STATE_BUFFER)?;
-    let measurements = bus.publisher(&MEASUREMENTS)?;
-    let estimates = bus.publisher(&ESTIMATES)?;
+    let mut outputs = Outputs {
+        measurements: bus.publisher(&MEASUREMENTS)?,
+        estimates: bus.publisher(&ESTIMATES)?,
+        published: 0,
+        refused: 0,
+        last_processing_nanos: 0,
+    };
     let heartbeats = bus.publisher(&HEARTBEATS)?;
     println!(
         "subscribed to the detections of domain {} ({} estimator)",
@@ -126,14 +188,15 @@ fn main() -> anyhow::Result<()> {
     let mut history_buffer: Vec<BallMeasurement> = Vec::with_capacity(2 * HISTORY_BUFFER);
     let mut heartbeat = Heartbeat::named("estimator", std::process::id());
     let mut next_heartbeat_nanos = started_nanos;
-    let (mut published, mut last_processing_nanos) = (0u64, 0u64);
-    let (mut refused, mut bad_states) = (0u64, 0u64);
+    let mut bad_states = 0u64;
+    // Detections waiting for the robot states of their time, each with when it arrived.
+    let mut waiting: VecDeque<(Detection, u64)> = VecDeque::with_capacity(DETECTION_BUFFER);
 
     while !stop.load(Ordering::Relaxed) {
         // While the history is watched, poll it often: a throw taken over must be published
         // within a frame period of its history arriving.
-        let timeout = if history.is_some() {
-            JOIN_POLL
+        let timeout = if history.is_some() || !waiting.is_empty() {
+            POLL
         } else {
             HEARTBEAT_PERIOD
         };
@@ -164,8 +227,8 @@ fn main() -> anyhow::Result<()> {
                     estimate
                         .trace
                         .mark_emitted(Stage::Estimator, monotonic_nanos());
-                    estimates.publish(&estimate)?;
-                    published += 1;
+                    outputs.estimates.publish(&estimate)?;
+                    outputs.published += 1;
                     tracing::info!(
                         measurements = estimate.measurements_used,
                         "took over the throw in progress from the measurement history"
@@ -181,54 +244,39 @@ fn main() -> anyhow::Result<()> {
         }
 
         while let Some(detection) = detections.receive()? {
+            if waiting.len() == waiting.capacity()
+                && let Some((oldest, _)) = waiting.pop_front()
+            {
+                outputs.take(&mut tracker, &oldest)?;
+            }
+            waiting.push_back((detection, monotonic_nanos()));
+        }
+        while let Some(&(detection, arrived_nanos)) = waiting.front() {
             // The states of a backlog of frames must not be overwritten while it is worked off.
             drain_states(&states, &mut tracker, &mut bad_states)?;
-            let received_nanos = monotonic_nanos();
-            match tracker.detection(&detection) {
-                Ok(output) => {
-                    if let Some(m) = &output.measurement {
-                        measurements.publish(m)?;
-                    }
-                    match output.event {
-                        Some(ThrowEvent::Started { start_nanos }) => {
-                            tracing::info!(start_nanos, "throw started")
-                        }
-                        Some(ThrowEvent::Finished { start_nanos }) => {
-                            tracing::info!(start_nanos, "throw estimate final")
-                        }
-                        Some(ThrowEvent::Lost { start_nanos }) => {
-                            tracing::info!(start_nanos, "ball lost")
-                        }
-                        None => {}
-                    }
-                    if let Some(mut estimate) = output.estimate {
-                        estimate
-                            .trace
-                            .mark_received(Stage::Estimator, received_nanos);
-                        let emitted_nanos = monotonic_nanos();
-                        estimate.trace.mark_emitted(Stage::Estimator, emitted_nanos);
-                        estimates.publish(&estimate)?;
-                        published += 1;
-                        last_processing_nanos = emitted_nanos.saturating_sub(received_nanos);
-                    }
-                }
-                Err(error) => {
-                    refused += 1;
-                    tracing::warn!("detection not used: {error}");
-                }
+            let waited_nanos = monotonic_nanos().saturating_sub(arrived_nanos);
+            if !tracker.has_states_for(&detection) && waited_nanos < STATE_WAIT_NANOS {
+                break;
             }
+            waiting.pop_front();
+            outputs.take(&mut tracker, &detection)?;
         }
 
         let now_nanos = monotonic_nanos();
         if now_nanos >= next_heartbeat_nanos {
             heartbeat.stamp_nanos = now_nanos;
-            heartbeat.published = published;
-            heartbeat.last_processing_nanos = last_processing_nanos;
+            heartbeat.published = outputs.published;
+            heartbeat.last_processing_nanos = outputs.last_processing_nanos;
             heartbeats.publish(&heartbeat)?;
             heartbeat.sequence += 1;
             next_heartbeat_nanos = now_nanos + HEARTBEAT_PERIOD.as_nanos() as u64;
         }
     }
-    tracing::info!(published, refused, bad_states, "stopped");
+    tracing::info!(
+        published = outputs.published,
+        refused = outputs.refused,
+        bad_states,
+        "stopped"
+    );
     Ok(())
 }

@@ -14,7 +14,8 @@
 //! **Time.** An estimate is made as of `estimate_delay_ms` after its frame's exposure ended,
 //! not as of the clock: the catch point selection, the commitment to a catch and the end of
 //! refinement all measure the time left to the catch from there, and the selection starts from
-//! the arm's newest robot state of that time. The estimates are then a function of the
+//! the arm's newest robot state of that time. Taken once the robot states of its time have
+//! arrived ([`Tracker::has_states_for`]), a detection's estimate is then a function of the
 //! detections and robot states alone: a replay of them, at any speed and however long after
 //! the recording, reproduces the estimates made live.
 //!
@@ -466,13 +467,41 @@ impl Tracker {
         message
     }
 
+    /// The time an estimate from `detection` is made as of (module docs).
+    fn estimate_nanos(&self, detection: &Detection) -> u64 {
+        detection
+            .exposure_end_nanos
+            .saturating_add(ms_to_nanos(self.config.estimate_delay_ms).max(0) as u64)
+    }
+
+    /// The time the camera pose of `detection` is looked up at: its exposure midpoint plus the
+    /// latency offset.
+    fn pose_nanos(&self, detection: &Detection) -> u64 {
+        let mid_nanos =
+            exposure_midpoint_nanos(detection.exposure_start_nanos, detection.exposure_end_nanos);
+        (mid_nanos as i64)
+            .saturating_add(ms_to_nanos(self.config.latency_offset_ms))
+            .max(0) as u64
+    }
+
+    /// Whether every robot state that `detection`'s measurement and estimate depend on has
+    /// arrived: one stamped at or after both its pose time and its estimate time has, and
+    /// states come in stamp order. A process that holds a detection until then makes the same
+    /// estimate from it however its inputs interleave, live or replayed.
+    pub fn has_states_for(&self, detection: &Detection) -> bool {
+        let needed_nanos = self
+            .estimate_nanos(detection)
+            .max(self.pose_nanos(detection));
+        self.poses
+            .newest()
+            .is_some_and(|newest| newest.stamp_nanos >= needed_nanos)
+    }
+
     /// Takes one detection, as of `estimate_delay_ms` after its exposure ended (module docs).
     /// The trace of the estimate is the detection's: the caller marks
     /// [`Stage::Estimator`](shared_types::messages::Stage).
     pub fn detection(&mut self, detection: &Detection) -> Result<FrameOutput, StreamError> {
-        let now_nanos = detection
-            .exposure_end_nanos
-            .saturating_add(ms_to_nanos(self.config.estimate_delay_ms).max(0) as u64);
+        let now_nanos = self.estimate_nanos(detection);
         let frame = detection.frame_sequence;
         let mid_nanos =
             exposure_midpoint_nanos(detection.exposure_start_nanos, detection.exposure_end_nanos);
@@ -522,11 +551,9 @@ impl Tracker {
             // Already measured: taken over from the history while this frame waited.
             return Ok(output);
         }
-        let pose_nanos =
-            (mid_nanos as i64).saturating_add(ms_to_nanos(self.config.latency_offset_ms));
         let world_from_camera = self
             .poses
-            .pose_at(pose_nanos.max(0) as u64)
+            .pose_at(self.pose_nanos(detection))
             .map_err(|source| StreamError::NoPose { frame, source })?;
         let measurement = Measurement {
             time_secs: secs_since(mid_nanos, start_nanos),

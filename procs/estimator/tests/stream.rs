@@ -327,17 +327,31 @@ fn the_estimates_depend_on_the_detections_and_robot_states_not_on_when_they_arri
     };
     let cycle_of = |k: u64| (SyntheticThrow::mid(k) - ORIGIN_NANOS) / 2_000_000;
     let frames = 0..80;
-    // Live: each frame's detection right after the states of its exposure.
+    // Live: each frame's detection taken as the process takes it, as soon as the states of its
+    // time are in: the first state stamped at or after its estimate time, the exposure's end
+    // plus the estimate delay.
     let mut live = Tracker::new(Implementation::Paper, &config).unwrap();
     let mut live_estimates = Vec::new();
     let mut next_cycle = 0;
     for k in frames.clone() {
-        let until = cycle_of(k) + 2;
-        for c in next_cycle..until {
-            live.robot_state(&moving_state(c)).unwrap();
+        let detection = synthetic.detection(k);
+        let estimate_nanos =
+            detection.exposure_end_nanos + (config.stream.estimate_delay_ms * 1e6) as u64;
+        while !live.has_states_for(&detection) {
+            let state = moving_state(next_cycle);
+            assert!(
+                state.stamp_nanos < estimate_nanos + 2_000_000,
+                "frame {k}: states up to {} ns do not do, though its estimate is as of {estimate_nanos} ns",
+                state.stamp_nanos
+            );
+            live.robot_state(&state).unwrap();
+            next_cycle += 1;
         }
-        next_cycle = until;
-        live_estimates.extend(live.detection(&synthetic.detection(k)).unwrap().estimate);
+        assert!(
+            moving_state(next_cycle - 1).stamp_nanos >= estimate_nanos,
+            "frame {k} was taken before the state of its estimate time"
+        );
+        live_estimates.extend(live.detection(&detection).unwrap().estimate);
     }
     // A replay whose states all come first (the whole throw's, and a while beyond it).
     let mut replay = Tracker::new(Implementation::Paper, &config).unwrap();
