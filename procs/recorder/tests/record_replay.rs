@@ -403,6 +403,44 @@ fn a_replay_from_a_throw_publishes_exactly_the_records_of_its_services_from_ther
     std::fs::remove_dir_all(&out_dir).unwrap();
 }
 
+#[test]
+fn a_replay_as_searched_without_frames_or_with_detections_or_from_a_recording_without_them_is_refused()
+ {
+    let dir = scratch("as-searched");
+    let mut writer = recorder::Writer::create(&dir, recorder::WriterOptions::default())
+        .expect("a new recording");
+    let event = shared_types::messages::CellEvent::default();
+    writer
+        .append(
+            ServiceId::CellEvents,
+            1_000,
+            &[recorder::payload::message_bytes(&event)],
+        )
+        .unwrap();
+    writer.finish().unwrap();
+    let refusal = |services: &str| {
+        let output = Command::new(binary("monocatch-replay"))
+            .arg(&dir)
+            .args(["--services", services, "--as-searched"])
+            .env(
+                "MONOCATCH_DOMAIN",
+                format!("mct-as-searched-{}", std::process::id()),
+            )
+            .env("RUST_BACKTRACE", "0")
+            .output()
+            .expect("run monocatch-replay");
+        assert!(
+            !output.status.success(),
+            "--services {services} was accepted"
+        );
+        String::from_utf8_lossy(&output.stderr).into_owned()
+    };
+    assert!(refusal("detections").contains("must include frames"));
+    assert!(refusal("frames,detections").contains("must not include detections"));
+    assert!(refusal("frames").contains("holds no detections"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 /// The pids of the processes whose command line holds `needle`, from /proc.
 fn pids_with_argument(needle: &str) -> Vec<u32> {
     let mut pids = Vec::new();

@@ -1,7 +1,8 @@
 //! `monocatch-replay`: publishes the services of a recording with their original timing (or
-//! faster, or one record per Enter), in place of the processes that made them.
+//! faster, or one record per Enter, or frames paced by a detector), in place of the processes
+//! that made them.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::io::BufRead;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -11,7 +12,7 @@ use anyhow::Context;
 use clap::Parser;
 use recorder::payload::{decode_frame, decode_message};
 use recorder::{RecordRef, Recording, ServiceId};
-use shared_types::bus::{Bus, BusError, FramePublisher, Message, Publisher};
+use shared_types::bus::{Bus, BusError, FramePublisher, Message, Publisher, Subscriber};
 use shared_types::clock::{monotonic_nanos, sleep_until_nanos};
 use shared_types::messages::{
     BallEstimate, BallMeasurement, CellEvent, CellTruth, Detection, GripperCommand, Heartbeat,
@@ -43,6 +44,12 @@ struct Args {
     /// Publish one record each time Enter is pressed on standard input.
     #[arg(long)]
     step: bool,
+    /// Publish only the frames the recording's detector searched (those it holds a detection
+    /// of), each once the detection of the frame before is on the bus: the detector replayed
+    /// into then searches exactly the frames the recorded one did, however slow it is, and so
+    /// reproduces its detections.
+    #[arg(long, conflicts_with = "step")]
+    as_searched: bool,
     /// Start this many seconds after the recording's first record.
     #[arg(long, conflicts_with = "throw")]
     from_s: Option<f64>,
@@ -53,6 +60,69 @@ struct Args {
     /// samples of a publisher that is gone, so a slow subscriber needs this to take the last ones.
     #[arg(long, default_value_t = 1000)]
     linger_ms: u64,
+}
+
+/// How long `--as-searched` waits for the detection of a frame it published.
+const DETECTION_WAIT_NANOS: u64 = 10_000_000_000;
+
+/// `--as-searched`: the frames the recording's detector searched, and the detection awaited.
+struct AsSearched {
+    searched: BTreeSet<u64>,
+    detections: Subscriber<Detection>,
+    /// The frame published last, whose detection is awaited before the next is published.
+    awaited: Option<u64>,
+    /// Frames left out because the recording's detector did not search them.
+    left_out: u64,
+}
+
+impl AsSearched {
+    fn new(bus: &Bus, recording: &Recording) -> anyhow::Result<Self> {
+        let mut searched = BTreeSet::new();
+        for position in 0..recording.len() {
+            let Ok(record) = recording.record(position) else {
+                continue;
+            };
+            if record.service == ServiceId::Detections {
+                let detection: Detection =
+                    decode_message(record.payload).context("a detections record")?;
+                searched.insert(detection.frame_sequence);
+            }
+        }
+        anyhow::ensure!(
+            !searched.is_empty(),
+            "--as-searched: the recording holds no detections, so which frames its detector \
+             searched is not known (record detections along with frames)"
+        );
+        Ok(Self {
+            searched,
+            detections: bus.subscriber(&DETECTIONS, 256)?,
+            awaited: None,
+            left_out: 0,
+        })
+    }
+
+    /// Waits for the detection of the frame published last, if any.
+    fn wait(&mut self, domain: &str, stop: &AtomicBool) -> anyhow::Result<()> {
+        let Some(frame) = self.awaited.take() else {
+            return Ok(());
+        };
+        let deadline = monotonic_nanos().saturating_add(DETECTION_WAIT_NANOS);
+        while !stop.load(Ordering::Relaxed) {
+            while let Some(detection) = self.detections.receive()? {
+                if detection.frame_sequence >= frame {
+                    return Ok(());
+                }
+            }
+            anyhow::ensure!(
+                monotonic_nanos() < deadline,
+                "--as-searched: no detection of frame {frame} in domain {domain} within {} s \
+                 (is a monocatch-detector running there?)",
+                DETECTION_WAIT_NANOS / 1_000_000_000
+            );
+            sleep_until_nanos(monotonic_nanos().saturating_add(200_000));
+        }
+        Ok(())
+    }
 }
 
 /// Publishes the records of one service.
@@ -136,6 +206,17 @@ fn main() -> anyhow::Result<()> {
         args.speed
     );
     let services = ServiceId::parse_list(&args.services)?;
+    if args.as_searched {
+        anyhow::ensure!(
+            services.contains(&ServiceId::Frames),
+            "--as-searched paces frames by their detections: --services must include frames"
+        );
+        anyhow::ensure!(
+            !services.contains(&ServiceId::Detections),
+            "--as-searched waits for a detector's detections of the replayed frames: --services \
+             must not include detections"
+        );
+    }
     let recording = Recording::open(&args.path)?;
     for tear in recording.tears() {
         tracing::warn!("{tear}; replaying the records before it");
@@ -172,6 +253,11 @@ fn main() -> anyhow::Result<()> {
     for service in &present {
         sinks.insert(*service as u16, Sink::open(&bus, *service, &args.domain)?);
     }
+    let mut as_searched = if args.as_searched {
+        Some(AsSearched::new(&bus, &recording)?)
+    } else {
+        None
+    };
     let selected: Vec<usize> = (first..recording.len())
         .filter(|i| sinks.contains_key(&recording.index()[*i].service))
         .collect();
@@ -229,10 +315,24 @@ fn main() -> anyhow::Result<()> {
             sleep_until_nanos(deadline);
             max_late_nanos = max_late_nanos.max(monotonic_nanos().saturating_sub(deadline));
         }
+        if let Some(pacing) = as_searched.as_mut()
+            && record.service == ServiceId::Frames
+        {
+            let (header, _) = decode_frame(record.payload).context("a frame record")?;
+            if !pacing.searched.contains(&header.sequence) {
+                pacing.left_out += 1;
+                continue;
+            }
+            pacing.wait(&args.domain, &stop)?;
+            pacing.awaited = Some(header.sequence);
+        }
         if let Some(sink) = sinks.get(&(record.service as u16)) {
             sink.publish(&record)?;
             *published.entry(record.service.name()).or_default() += 1;
         }
+    }
+    if let Some(pacing) = as_searched.as_mut() {
+        pacing.wait(&args.domain, &stop)?;
     }
     if !stop.load(Ordering::Relaxed) {
         sleep_until_nanos(
@@ -246,6 +346,7 @@ fn main() -> anyhow::Result<()> {
             "corrupted_skipped": corrupted,
             "tears": recording.tears().iter().map(|t| t.to_string()).collect::<Vec<_>>(),
             "max_late_nanos": max_late_nanos,
+            "frames_left_out_as_unsearched": as_searched.map(|p| p.left_out),
         })
     );
     Ok(())
