@@ -1,0 +1,259 @@
+//! Record and replay, end to end, and the determinism contract: a throw of the whole simulated
+//! cell is recorded (frames, detections, robot states, measurements and estimates); its frames
+//! and robot states are then replayed into a fresh detector and estimator in a domain of their
+//! own, the frames paced as the recorded detector searched them. Every replayed detection,
+//! measurement and estimate is the recorded one, exactly, but for its timing stamps.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::Path;
+use std::time::Duration;
+
+use monocatch_e2e::{Process, free_udp_port, joint_list, json_summary, unique_domain, watch_pose};
+use recorder::payload::{decode_frame, decode_message};
+use recorder::{Recording, ServiceId};
+use shared_types::bus::Message;
+use shared_types::messages::{BallEstimate, BallMeasurement, Detection, Trace};
+
+/// What the live cell records.
+const RECORDED: &str = "frames,detections,robot_state,measurements,estimates";
+
+/// What a message decided, without its timing stamps (how long it took, when it was sent).
+trait Decision {
+    fn decision(self) -> Self;
+}
+
+impl Decision for Detection {
+    fn decision(mut self) -> Self {
+        self.processing_nanos = 0;
+        self.trace = Trace::default();
+        self
+    }
+}
+
+impl Decision for BallMeasurement {
+    fn decision(mut self) -> Self {
+        self.trace = Trace::default();
+        self
+    }
+}
+
+impl Decision for BallEstimate {
+    fn decision(mut self) -> Self {
+        self.trace = Trace::default();
+        self
+    }
+}
+
+/// The messages of one service in a recording, by `key`, each without its timing stamps.
+fn messages<T: Message + Decision>(
+    recording: &Recording,
+    service: ServiceId,
+    key: impl Fn(&T) -> u64,
+) -> BTreeMap<u64, T> {
+    (0..recording.len())
+        .map(|i| recording.record(i).expect("an intact record"))
+        .filter(|r| r.service == service)
+        .map(|r| {
+            let message: T = decode_message(r.payload).expect("a decodable message");
+            (key(&message), message.decision())
+        })
+        .collect()
+}
+
+/// Stops a recorder and checks that it lost no estimate or robot state: a replay of what it
+/// missed would differ. (Gaps in the frames' sequence numbers are the camera's own drops, which
+/// the grabber reports; the frames the detector searched are checked to be recorded.)
+fn stop_recorder(recorder: Process, what: &str) {
+    recorder.terminate();
+    let (status, lines) = recorder.wait();
+    assert!(status.success(), "the {what} recorder exited with {status}");
+    let summary = json_summary(&lines);
+    for service in ["robot_state", "estimates"] {
+        let lost = &summary["lost_per_service"][service];
+        assert!(
+            lost.is_null() || lost.as_u64() == Some(0),
+            "the {what} recorder lost {service}: {summary}"
+        );
+    }
+}
+
+fn stop(process: Process) {
+    process.terminate();
+    let (status, _) = process.wait();
+    assert!(status.success(), "a process exited with {status}");
+}
+
+fn open(dir: &Path) -> Recording {
+    let recording = Recording::open(dir).expect("the recording opens");
+    assert!(recording.tears().is_empty(), "a clean stop tears nothing");
+    recording
+}
+
+#[test]
+fn a_recorded_throw_replayed_through_detector_and_estimator_gives_the_recorded_results_exactly() {
+    let live = unique_domain("replay-live");
+    let again = unique_domain("replay-again");
+    let files = std::env::temp_dir().join(&live);
+    let _ = std::fs::remove_dir_all(&files);
+    std::fs::create_dir_all(&files).expect("a directory for the test's files");
+    let live_dir = files.join("live");
+    let again_dir = files.join("again");
+    let path = |dir: &Path| dir.to_str().expect("a UTF-8 path").to_owned();
+
+    // The live cell, each stage subscribed before the one feeding it starts, and the recorder
+    // before them all.
+    let mut recorder = Process::start(
+        "monocatch-record",
+        &live,
+        &["--out", &path(&live_dir), "--services", RECORDED],
+    );
+    recorder.wait_for_line("recording");
+    let address = format!("127.0.0.1:{}", free_udp_port());
+    let ready = watch_pose();
+    let controller_config = files.join("controller.toml");
+    std::fs::write(&controller_config, format!("ready_joints = {ready:?}\n"))
+        .expect("the controller's configuration");
+    let controller = Process::start(
+        "monocatch-controller",
+        &live,
+        &["--listen", &address, "--config", &path(&controller_config)],
+    );
+    let mut estimator = Process::start("monocatch-estimator", &live, &[]);
+    estimator.wait_for_line("subscribed to the detections");
+    let mut detector = Process::start("monocatch-detector", &live, &[]);
+    detector.wait_for_line("subscribed to the frames");
+    let camera = Process::start("monocatch-grabber", &live, &["--source", "sim"]);
+    let scenario = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../procs/world/scenarios/flying.toml"
+    );
+    let world = Process::start(
+        "monocatch-world",
+        &live,
+        &[
+            "--scenario",
+            scenario,
+            "--initial-joints",
+            &joint_list(&ready),
+            "--controller",
+            &address,
+            // Two throws, so that a loaded machine losing the ball of one still leaves
+            // estimates to compare.
+            "--throws",
+            "2",
+            "--first-release-s",
+            "3",
+            "--interval-s",
+            "2.5",
+            // A stock kernel on a loaded machine misses a 2 ms deadline now and then.
+            "--c4g-policy",
+            "tolerate:100",
+        ],
+    );
+    let (status, _) = world.wait();
+    assert!(status.success(), "the world exited with {status}");
+    // The frames stop first, so that every frame's results are recorded.
+    stop(camera);
+    std::thread::sleep(Duration::from_secs(1));
+    for process in [controller, detector, estimator] {
+        stop(process);
+    }
+    stop_recorder(recorder, "live");
+
+    // The replay: a fresh detector and estimator, and a recorder of their results.
+    let mut detector = Process::start("monocatch-detector", &again, &[]);
+    detector.wait_for_line("subscribed to the frames");
+    let mut estimator = Process::start("monocatch-estimator", &again, &[]);
+    estimator.wait_for_line("subscribed to the detections");
+    let mut recorder = Process::start(
+        "monocatch-record",
+        &again,
+        &[
+            "--out",
+            &path(&again_dir),
+            "--services",
+            "detections,measurements,estimates",
+        ],
+    );
+    recorder.wait_for_line("recording");
+    let replay = Process::start(
+        "monocatch-replay",
+        &again,
+        &[
+            &path(&live_dir),
+            "--services",
+            "frames,robot_state",
+            "--as-searched",
+        ],
+    );
+    let (status, lines) = replay.wait();
+    assert!(status.success(), "the replay exited with {status}");
+    let replay_summary = json_summary(&lines);
+    // The replay lingers after its last record, and the last frame's detection was awaited:
+    // by now every result is out.
+    stop(detector);
+    stop(estimator);
+    stop_recorder(recorder, "replay");
+
+    let recorded = open(&live_dir);
+    let replayed = open(&again_dir);
+    let by_frame = |d: &Detection| d.frame_sequence;
+    let live_detections = messages(&recorded, ServiceId::Detections, by_frame);
+    let again_detections = messages(&replayed, ServiceId::Detections, by_frame);
+    let frames: BTreeSet<u64> = (0..recorded.len())
+        .map(|i| recorded.record(i).expect("an intact record"))
+        .filter(|r| r.service == ServiceId::Frames)
+        .map(|r| decode_frame(r.payload).expect("a frame").0.sequence)
+        .collect();
+    let unrecorded: Vec<_> = live_detections
+        .keys()
+        .filter(|frame| !frames.contains(frame))
+        .collect();
+    assert!(
+        unrecorded.is_empty(),
+        "searched frames missing from the recording: {unrecorded:?}"
+    );
+    let with_ball = live_detections
+        .values()
+        .filter(|d| d.circle_count > 0)
+        .count();
+    assert!(
+        with_ball > 10,
+        "the ball was detected in {with_ball} frames"
+    );
+    assert_eq!(
+        again_detections.keys().collect::<Vec<_>>(),
+        live_detections.keys().collect::<Vec<_>>(),
+        "the replayed detector searched other frames ({replay_summary})"
+    );
+    for (frame, live) in &live_detections {
+        assert_eq!(&again_detections[frame], live, "frame {frame}'s detection");
+    }
+
+    let by_frame = |m: &BallMeasurement| m.frame_sequence;
+    let live_measurements = messages(&recorded, ServiceId::Measurements, by_frame);
+    let again_measurements = messages(&replayed, ServiceId::Measurements, by_frame);
+    assert_eq!(again_measurements, live_measurements);
+
+    let by_sequence = |e: &BallEstimate| e.sequence;
+    let live_estimates = messages(&recorded, ServiceId::Estimates, by_sequence);
+    let again_estimates = messages(&replayed, ServiceId::Estimates, by_sequence);
+    assert!(
+        live_estimates
+            .values()
+            .filter(|e| e.has_catch_point())
+            .count()
+            > 5,
+        "{} estimates of the throw, too few to compare",
+        live_estimates.len()
+    );
+    assert_eq!(again_estimates, live_estimates);
+    eprintln!(
+        "{} detections ({with_ball} of the ball), {} measurements and {} estimates replayed \
+         identically; replay {replay_summary}",
+        live_detections.len(),
+        live_measurements.len(),
+        live_estimates.len()
+    );
+    let _ = std::fs::remove_dir_all(&files);
+}
