@@ -188,7 +188,9 @@ fn main() -> anyhow::Result<()> {
     let mut history_buffer: Vec<BallMeasurement> = Vec::with_capacity(2 * HISTORY_BUFFER);
     let mut heartbeat = Heartbeat::named("estimator", std::process::id());
     let mut next_heartbeat_nanos = started_nanos;
-    let mut bad_states = 0u64;
+    // Detections taken before the robot states of their time arrived (module docs of
+    // `estimator::stream`): their estimates may differ in a replay.
+    let (mut bad_states, mut without_states) = (0u64, 0u64);
     // Detections waiting for the robot states of their time, each with when it arrived.
     let mut waiting: VecDeque<(Detection, u64)> = VecDeque::with_capacity(DETECTION_BUFFER);
 
@@ -255,8 +257,11 @@ fn main() -> anyhow::Result<()> {
             // The states of a backlog of frames must not be overwritten while it is worked off.
             drain_states(&states, &mut tracker, &mut bad_states)?;
             let waited_nanos = monotonic_nanos().saturating_sub(arrived_nanos);
-            if !tracker.has_states_for(&detection) && waited_nanos < STATE_WAIT_NANOS {
-                break;
+            if !tracker.has_states_for(&detection) {
+                if waited_nanos < STATE_WAIT_NANOS {
+                    break;
+                }
+                without_states += 1;
             }
             waiting.pop_front();
             outputs.take(&mut tracker, &detection)?;
@@ -276,6 +281,7 @@ fn main() -> anyhow::Result<()> {
         published = outputs.published,
         refused = outputs.refused,
         bad_states,
+        without_states,
         "stopped"
     );
     Ok(())

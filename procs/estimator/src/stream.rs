@@ -14,8 +14,8 @@
 //! **Time.** An estimate is made as of `estimate_delay_ms` after its frame's exposure ended,
 //! not as of the clock: the catch point selection, the commitment to a catch and the end of
 //! refinement all measure the time left to the catch from there, and the selection starts from
-//! the arm's newest robot state of that time. Taken once the robot states of its time have
-//! arrived ([`Tracker::has_states_for`]), a detection's estimate is then a function of the
+//! the arm's newest robot state at the exposure's end. Taken once the robot states of its time
+//! have arrived ([`Tracker::has_states_for`]), a detection's estimate is then a function of the
 //! detections and robot states alone: a replay of them, at any speed and however long after
 //! the recording, reproduces the estimates made live.
 //!
@@ -381,13 +381,13 @@ impl Tracker {
     }
 
     /// V-E: the catch point of a flight estimate becomes the best-conditioned point of its path
-    /// the arm reaches in time, selected from the arm's joints at `now_nanos`, while the catch
+    /// the arm reaches in time, selected from the arm's joints at `arm_nanos`, while the catch
     /// is more than `commit_secs` away; from then on the catch time stays and only the ball's
     /// predicted state at it follows the estimates. A rolling ball keeps its goal-line catch (V-D), and an
     /// estimate keeps the estimator's own catch while no robot state or no reachable point is
     /// known.
-    fn select_catch(&mut self, estimate: &mut Estimate, now_nanos: u64, now_secs: f64) {
-        let Some((q, q_dot)) = self.arm_at(now_nanos) else {
+    fn select_catch(&mut self, estimate: &mut Estimate, arm_nanos: u64, now_secs: f64) {
+        let Some((q, q_dot)) = self.arm_at(arm_nanos) else {
             return;
         };
         if estimate.motion == MotionClass::Rolling {
@@ -485,13 +485,13 @@ impl Tracker {
     }
 
     /// Whether every robot state that `detection`'s measurement and estimate depend on has
-    /// arrived: one stamped at or after both its pose time and its estimate time has, and
-    /// states come in stamp order. A process that holds a detection until then makes the same
-    /// estimate from it however its inputs interleave, live or replayed.
+    /// arrived: one stamped at or after both its pose time and its exposure's end (where the
+    /// selection takes the arm's joints) has, and states come in stamp order. A process that
+    /// holds a detection until then makes the same estimate from it however its inputs
+    /// interleave, live or replayed; and as a detection comes after its frame's readout, it
+    /// waits only while the robot states lag behind the camera.
     pub fn has_states_for(&self, detection: &Detection) -> bool {
-        let needed_nanos = self
-            .estimate_nanos(detection)
-            .max(self.pose_nanos(detection));
+        let needed_nanos = detection.exposure_end_nanos.max(self.pose_nanos(detection));
         self.poses
             .newest()
             .is_some_and(|newest| newest.stamp_nanos >= needed_nanos)
@@ -569,7 +569,7 @@ impl Tracker {
             .update(&[measurement], now_secs)
             .map_err(|source| StreamError::Refused { frame, source })?;
         if let Some(estimate) = estimate.as_mut() {
-            self.select_catch(estimate, now_nanos, now_secs);
+            self.select_catch(estimate, detection.exposure_end_nanos, now_secs);
         }
         let message = BallMeasurement {
             frame_sequence: frame,

@@ -328,28 +328,27 @@ fn the_estimates_depend_on_the_detections_and_robot_states_not_on_when_they_arri
     let cycle_of = |k: u64| (SyntheticThrow::mid(k) - ORIGIN_NANOS) / 2_000_000;
     let frames = 0..80;
     // Live: each frame's detection taken as the process takes it, as soon as the states of its
-    // time are in: the first state stamped at or after its estimate time, the exposure's end
-    // plus the estimate delay.
+    // time are in: the first state stamped at or after its exposure's end, where the selection
+    // takes the arm's joints.
     let mut live = Tracker::new(Implementation::Paper, &config).unwrap();
     let mut live_estimates = Vec::new();
     let mut next_cycle = 0;
     for k in frames.clone() {
         let detection = synthetic.detection(k);
-        let estimate_nanos =
-            detection.exposure_end_nanos + (config.stream.estimate_delay_ms * 1e6) as u64;
+        let end_nanos = detection.exposure_end_nanos;
         while !live.has_states_for(&detection) {
             let state = moving_state(next_cycle);
             assert!(
-                state.stamp_nanos < estimate_nanos + 2_000_000,
-                "frame {k}: states up to {} ns do not do, though its estimate is as of {estimate_nanos} ns",
+                state.stamp_nanos < end_nanos + 2_000_000,
+                "frame {k}: states up to {} ns do not do, though its exposure ended at {end_nanos} ns",
                 state.stamp_nanos
             );
             live.robot_state(&state).unwrap();
             next_cycle += 1;
         }
         assert!(
-            moving_state(next_cycle - 1).stamp_nanos >= estimate_nanos,
-            "frame {k} was taken before the state of its estimate time"
+            moving_state(next_cycle - 1).stamp_nanos >= end_nanos,
+            "frame {k} was taken before the state of its exposure's end"
         );
         live_estimates.extend(live.detection(&detection).unwrap().estimate);
     }
