@@ -5,7 +5,7 @@
 //! measurement and estimate is the recorded one, exactly, but for its timing stamps.
 
 use std::collections::{BTreeMap, BTreeSet};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use monocatch_e2e::{Process, free_udp_port, joint_list, json_summary, unique_domain, watch_pose};
@@ -83,29 +83,50 @@ fn stop(process: Process) {
     assert!(status.success(), "a process exited with {status}");
 }
 
+/// The test's directory, removed when dropped, also when the test fails: recordings of frames
+/// take hundreds of megabytes.
+struct Scratch(PathBuf);
+
+impl Scratch {
+    fn new(name: &str) -> Self {
+        let dir = std::env::temp_dir().join(name);
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).expect("a directory for the test's files");
+        Self(dir)
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
 fn open(dir: &Path) -> Recording {
     let recording = Recording::open(dir).expect("the recording opens");
     assert!(recording.tears().is_empty(), "a clean stop tears nothing");
     recording
 }
 
-#[test]
-fn a_recorded_throw_replayed_through_detector_and_estimator_gives_the_recorded_results_exactly() {
-    let live = unique_domain("replay-live");
-    let again = unique_domain("replay-again");
-    let files = std::env::temp_dir().join(&live);
-    let _ = std::fs::remove_dir_all(&files);
-    std::fs::create_dir_all(&files).expect("a directory for the test's files");
-    let live_dir = files.join("live");
-    let again_dir = files.join("again");
-    let path = |dir: &Path| dir.to_str().expect("a UTF-8 path").to_owned();
+/// Estimates with a catch point in a recording.
+fn estimates_with_catch_point(recording: &Recording) -> usize {
+    messages(recording, ServiceId::Estimates, |e: &BallEstimate| {
+        e.sequence
+    })
+    .values()
+    .filter(|e| e.has_catch_point())
+    .count()
+}
 
+/// Records two throws of the whole simulated cell in domain `live` to `live_dir`.
+fn record_live(live: &str, files: &Path, live_dir: &Path) {
+    let path = |dir: &Path| dir.to_str().expect("a UTF-8 path").to_owned();
     // The live cell, each stage subscribed before the one feeding it starts, and the recorder
     // before them all.
     let mut recorder = Process::start(
         "monocatch-record",
-        &live,
-        &["--out", &path(&live_dir), "--services", RECORDED],
+        live,
+        &["--out", &path(live_dir), "--services", RECORDED],
     );
     recorder.wait_for_line("recording");
     let address = format!("127.0.0.1:{}", free_udp_port());
@@ -115,21 +136,21 @@ fn a_recorded_throw_replayed_through_detector_and_estimator_gives_the_recorded_r
         .expect("the controller's configuration");
     let controller = Process::start(
         "monocatch-controller",
-        &live,
+        live,
         &["--listen", &address, "--config", &path(&controller_config)],
     );
-    let mut estimator = Process::start("monocatch-estimator", &live, &[]);
+    let mut estimator = Process::start("monocatch-estimator", live, &[]);
     estimator.wait_for_line("subscribed to the detections");
-    let mut detector = Process::start("monocatch-detector", &live, &[]);
+    let mut detector = Process::start("monocatch-detector", live, &[]);
     detector.wait_for_line("subscribed to the frames");
-    let camera = Process::start("monocatch-grabber", &live, &["--source", "sim"]);
+    let camera = Process::start("monocatch-grabber", live, &["--source", "sim"]);
     let scenario = concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/../procs/world/scenarios/flying.toml"
     );
     let world = Process::start(
         "monocatch-world",
-        &live,
+        live,
         &[
             "--scenario",
             scenario,
@@ -159,6 +180,29 @@ fn a_recorded_throw_replayed_through_detector_and_estimator_gives_the_recorded_r
         stop(process);
     }
     stop_recorder(recorder, "live");
+}
+
+#[test]
+fn a_recorded_throw_replayed_through_detector_and_estimator_gives_the_recorded_results_exactly() {
+    let again = unique_domain("replay-again");
+    let files = Scratch::new(&unique_domain("replay"));
+    let again_dir = files.0.join("again");
+    let path = |dir: &Path| dir.to_str().expect("a UTF-8 path").to_owned();
+    // A loaded machine now and then loses both balls before their first estimates: the
+    // recording is made again then, since with no estimate it would test less. Whatever is
+    // recorded is compared exactly.
+    let mut attempt = 0;
+    let live_dir = loop {
+        attempt += 1;
+        let live = unique_domain(&format!("replay-live-{attempt}"));
+        let live_dir = files.0.join(&live);
+        record_live(&live, &files.0, &live_dir);
+        let found = estimates_with_catch_point(&open(&live_dir));
+        if found > 5 || attempt == 3 {
+            break live_dir;
+        }
+        eprintln!("recording {attempt} holds {found} estimates with a catch point; again");
+    };
 
     // The replay: a fresh detector and estimator, and a recorder of their results.
     let mut detector = Process::start("monocatch-detector", &again, &[]);
@@ -244,7 +288,7 @@ fn a_recorded_throw_replayed_through_detector_and_estimator_gives_the_recorded_r
             .filter(|e| e.has_catch_point())
             .count()
             > 5,
-        "{} estimates of the throw, too few to compare",
+        "{} estimates in the last of {attempt} recordings, too few to compare",
         live_estimates.len()
     );
     assert_eq!(again_estimates, live_estimates);
@@ -255,5 +299,4 @@ fn a_recorded_throw_replayed_through_detector_and_estimator_gives_the_recorded_r
         live_measurements.len(),
         live_estimates.len()
     );
-    let _ = std::fs::remove_dir_all(&files);
 }
