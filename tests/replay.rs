@@ -1,8 +1,9 @@
 //! Record and replay, end to end, and the determinism contract: a throw of the whole simulated
 //! cell is recorded (frames, detections, robot states, measurements and estimates); its frames
 //! and robot states are then replayed into a fresh detector and estimator in a domain of their
-//! own, the frames paced as the recorded detector searched them. Every replayed detection,
-//! measurement and estimate is the recorded one, exactly, but for its timing stamps.
+//! own, the frames paced as the recorded detector searched them, both estimators holding each
+//! detection for the robot states of its time. Every replayed detection, measurement and
+//! estimate is the recorded one, exactly, but for its timing stamps.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
@@ -108,6 +109,16 @@ fn open(dir: &Path) -> Recording {
     recording
 }
 
+/// An estimator configuration that holds each detection until the robot states of its time
+/// are in, however late they come on a loaded machine: what a recording for exact replay takes
+/// (by default the estimator takes each detection at once).
+fn waiting_estimator(files: &Path) -> PathBuf {
+    let path = files.join("estimator.toml");
+    std::fs::write(&path, "[stream]\nmax_state_wait_ms = 100.0\n")
+        .expect("the estimator's configuration");
+    path
+}
+
 /// Estimates with a catch point in a recording.
 fn estimates_with_catch_point(recording: &Recording) -> usize {
     messages(recording, ServiceId::Estimates, |e: &BallEstimate| {
@@ -139,7 +150,12 @@ fn record_live(live: &str, files: &Path, live_dir: &Path) {
         live,
         &["--listen", &address, "--config", &path(&controller_config)],
     );
-    let mut estimator = Process::start("monocatch-estimator", live, &[]);
+    let estimator_config = waiting_estimator(files);
+    let mut estimator = Process::start(
+        "monocatch-estimator",
+        live,
+        &["--config", &path(&estimator_config)],
+    );
     estimator.wait_for_line("subscribed to the detections");
     let mut detector = Process::start("monocatch-detector", live, &[]);
     detector.wait_for_line("subscribed to the frames");
@@ -207,7 +223,12 @@ fn a_recorded_throw_replayed_through_detector_and_estimator_gives_the_recorded_r
     // The replay: a fresh detector and estimator, and a recorder of their results.
     let mut detector = Process::start("monocatch-detector", &again, &[]);
     detector.wait_for_line("subscribed to the frames");
-    let mut estimator = Process::start("monocatch-estimator", &again, &[]);
+    let estimator_config = waiting_estimator(&files.0);
+    let mut estimator = Process::start(
+        "monocatch-estimator",
+        &again,
+        &["--config", &path(&estimator_config)],
+    );
     estimator.wait_for_line("subscribed to the detections");
     let mut recorder = Process::start(
         "monocatch-record",

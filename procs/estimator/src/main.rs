@@ -58,10 +58,6 @@ const JOIN_WINDOW: Duration = Duration::from_secs(2);
 /// How often the bus is polled while the history is watched or a detection waits for its
 /// robot states.
 const POLL: Duration = Duration::from_millis(1);
-/// How long a detection waits for the robot states of its time ([`Tracker::has_states_for`])
-/// before it is taken without them: fifty controller cycles, for a controller gone; a live
-/// controller is not that late even on a loaded machine.
-const STATE_WAIT_NANOS: u64 = 100_000_000;
 /// Heartbeat period.
 const HEARTBEAT_PERIOD: Duration = Duration::from_millis(100);
 
@@ -151,6 +147,12 @@ fn main() -> anyhow::Result<()> {
         );
         config.stream.latency_offset_ms = offset;
     }
+    let wait_ms = config.stream.max_state_wait_ms;
+    anyhow::ensure!(
+        wait_ms.is_finite() && wait_ms >= 0.0,
+        "stream.max_state_wait_ms = {wait_ms}: expected a finite number of milliseconds, 0 or more"
+    );
+    let state_wait_nanos = (wait_ms * 1e6) as u64;
     let mut tracker =
         Tracker::new(args.implementation, &config).context("building the estimator")?;
 
@@ -258,7 +260,7 @@ fn main() -> anyhow::Result<()> {
             drain_states(&states, &mut tracker, &mut bad_states)?;
             let waited_nanos = monotonic_nanos().saturating_sub(arrived_nanos);
             if !tracker.has_states_for(&detection) {
-                if waited_nanos < STATE_WAIT_NANOS {
+                if waited_nanos < state_wait_nanos {
                     break;
                 }
                 without_states += 1;

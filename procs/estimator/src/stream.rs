@@ -63,6 +63,15 @@ pub struct StreamConfig {
     /// the pipeline's usual delay to the estimator, the sensor's 4 ms readout and 1 ms of
     /// detection.
     pub estimate_delay_ms: f64,
+    /// How long the process holds a detection for the robot states of its time (ms;
+    /// [`Tracker::has_states_for`]) before it takes it without them. A replay reproduces the
+    /// live estimates exactly when no detection was taken without its states (the process
+    /// counts them), so a recording meant for exact replay is made with a wait longer than the
+    /// states ever lag (100 ms does on this machine). 0 by default, every detection taken at
+    /// once: in real time, waiting cost catches, and why is not understood yet (rolling throws,
+    /// campaigns of six alternated on one machine: 14 of 36 caught with a 100 ms wait and 6 of
+    /// 18 with 4 ms, against 33 of 54 without).
+    pub max_state_wait_ms: f64,
 }
 
 impl Default for StreamConfig {
@@ -73,6 +82,7 @@ impl Default for StreamConfig {
             pose_history_len: 512,
             absence_ms: 150.0,
             estimate_delay_ms: 5.0,
+            max_state_wait_ms: 0.0,
         }
     }
 }
