@@ -40,4 +40,4 @@ pub use controller::{
     Command, Controller, ControllerBuildError, MeasuredJoints, Phase, StopReason,
 };
 pub use limits::{CommandLimiter, JointCommand};
-pub use session::{C4gSession, SessionError, SessionEvent};
+pub use session::{C4gSession, FollowingError, SessionError, SessionEvent};

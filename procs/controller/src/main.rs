@@ -260,7 +260,19 @@ impl Loop {
                     self.start_over()?;
                     reply_len
                 }
-                SessionEvent::Cycle { measured, .. } => {
+                SessionEvent::Cycle {
+                    measured,
+                    following_error,
+                    ..
+                } => {
+                    if let Some(error) = following_error {
+                        tracing::error!(
+                            axis = error.axis,
+                            error_rev = error.error_rev,
+                            threshold_rev = error.threshold_rev,
+                            "following error over the C4G's threshold: reported, the C4G drives off"
+                        );
+                    }
                     let command = self.compute(received_nanos, &measured, late);
                     if self.shutdown_overdue(received_nanos) {
                         tracing::warn!("the C4G did not confirm leaving open mode; exiting");

@@ -14,6 +14,14 @@
 //! in mode 4; on any other axis the C4G's mode is echoed with its actual position as target and
 //! no motion, so an axis entering mode 4 later starts from where it is.
 //!
+//! Following error: as the PC-side library does, each cyclic packet's actual position of every
+//! cell axis in mode 4 (once the session has sent it a target) is compared with the target the
+//! C4G reports it is following, which trails the session's by the transport delay; over the init
+//! packet's threshold (gear rotations), the session reports it
+//! ([`SessionEvent::Cycle::following_error`]) and from then on answers every axis with the
+//! following-error state, mode 508, which makes the C4G drive off, until the C4G restarts its
+//! handshake. An axis whose threshold is not a positive number is not checked.
+//!
 //! Shutdown: after [`C4gSession::request_exit`] every reply carries the arm status
 //! [`STATUS_EXIT_FROM_OPEN`] and zero velocity; once the C4G reports all axes out of open mode the
 //! session is [`C4gSession::is_closed`].
@@ -63,7 +71,21 @@ pub enum SessionEvent {
         measured: MeasuredJoints,
         /// Every cell axis is in mode 4, so the command will be applied to all of them.
         all_absolute: bool,
+        /// The following error this packet showed, reported once: the reply and every one
+        /// after it carry mode 508 until the C4G restarts.
+        following_error: Option<FollowingError>,
     },
+}
+
+/// A cell axis further from its target than the init packet's threshold allows.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FollowingError {
+    /// The axis, 1–7 (7 the track).
+    pub axis: usize,
+    /// |actual − target| (gear rotations).
+    pub error_rev: f64,
+    /// The threshold (gear rotations).
+    pub threshold_rev: f64,
 }
 
 /// What went wrong with a packet.
@@ -108,6 +130,10 @@ pub struct C4gSession {
     exit_requested: bool,
     /// Last mode-4 target of each cell axis (gear rotations), `None` while not in mode 4.
     last_target_rev: [Option<f64>; AXES],
+    /// The init packet's following-error threshold of each cell axis (gear rotations).
+    following_error_threshold_rev: [f64; AXES],
+    /// The following error found, until the C4G restarts.
+    following_error: Option<FollowingError>,
 }
 
 impl Default for C4gSession {
@@ -128,6 +154,8 @@ impl C4gSession {
             pending: None,
             exit_requested: false,
             last_target_rev: [None; AXES],
+            following_error_threshold_rev: [f64::NAN; AXES],
+            following_error: None,
         }
     }
 
@@ -204,6 +232,10 @@ impl C4gSession {
         }
         self.open_axes = init.open_axes;
         self.transmission = Some(transmission);
+        self.following_error_threshold_rev =
+            std::array::from_fn(|i| f64::from(init.following_error_thresholds_rev[0][i]));
+        self.following_error = None;
+        self.last_target_rev = [None; AXES];
         self.cycle_secs = f64::from(init.sample_time_ms) * 1e-3;
         self.pending = None;
         init.seq = reply_sequence(init.seq);
@@ -224,9 +256,25 @@ impl C4gSession {
         let mut motor_rate = [0.0; AXES];
         let mut all_absolute = true;
         let mut all_out = true;
+        let mut found = None;
         for (i, &index) in self.open_index.iter().enumerate() {
             let record = axes[index.min(axes.len().saturating_sub(1))];
             motor_position[i] = f64::from(record.actual_position_rev);
+            let threshold_rev = self.following_error_threshold_rev[i];
+            if self.last_target_rev[i].is_some()
+                && record.mode == AxisMode::AbsolutePosition
+                && threshold_rev > 0.0
+                && found.is_none()
+            {
+                let error_rev = (motor_position[i] - f64::from(record.target_position_rev)).abs();
+                if error_rev > threshold_rev {
+                    found = Some(FollowingError {
+                        axis: i + 1,
+                        error_rev,
+                        threshold_rev,
+                    });
+                }
+            }
             motor_rate[i] = f64::from(record.actual_velocity_rev_per_cycle) / self.cycle_secs;
             all_absolute &= record.mode == AxisMode::AbsolutePosition;
             all_out &= matches!(
@@ -238,6 +286,8 @@ impl C4gSession {
             self.state = SessionState::Closed;
         }
         self.pending = Some(packet);
+        let following_error = found.filter(|_| self.following_error.is_none());
+        self.following_error = self.following_error.or(following_error);
         Ok(SessionEvent::Cycle {
             measured: MeasuredJoints {
                 positions: JointVector::from(transmission.joints_from_motor(&motor_position)),
@@ -246,6 +296,7 @@ impl C4gSession {
                 ),
             },
             all_absolute,
+            following_error,
         })
     }
 
@@ -287,6 +338,11 @@ impl C4gSession {
             let Some(from) = received.axes().get(index) else {
                 continue;
             };
+            if self.following_error.is_some() {
+                records[index].mode = AxisMode::FollowingError;
+                self.last_target_rev[i] = None;
+                continue;
+            }
             if from.mode != AxisMode::AbsolutePosition {
                 self.last_target_rev[i] = None;
                 continue;

@@ -28,6 +28,8 @@ struct ScriptedC4g {
     seq: i32,
     transmission: CellTransmission,
     motor_position_rev: [f64; AXES],
+    /// The target each axis follows, reported back in every packet.
+    target_rev: [f64; AXES],
     modes: [AxisMode; AXES],
 }
 
@@ -37,6 +39,7 @@ impl ScriptedC4g {
         Self {
             seq: 0,
             motor_position_rev: transmission.motor_from_joints(&joints),
+            target_rev: transmission.motor_from_joints(&joints),
             transmission,
             modes: [AxisMode::DrivingOn; AXES],
         }
@@ -75,7 +78,7 @@ impl ScriptedC4g {
         let axes: Vec<AxisFromC4g> = (0..AXES)
             .map(|i| AxisFromC4g {
                 mode: self.modes[i],
-                target_position_rev: self.motor_position_rev[i] as f32,
+                target_position_rev: self.target_rev[i] as f32,
                 target_velocity_rev_per_cycle: 0.0,
                 actual_position_rev: self.motor_position_rev[i] as f32,
                 actual_velocity_rev_per_cycle: 0.0,
@@ -95,7 +98,8 @@ impl ScriptedC4g {
         assert_eq!(packet.header.seq, reply_sequence(self.seq));
         for (i, axis) in packet.axes().iter().enumerate() {
             if axis.mode == AxisMode::AbsolutePosition {
-                self.motor_position_rev[i] = f64::from(axis.target_position_rev);
+                self.target_rev[i] = f64::from(axis.target_position_rev);
+                self.motor_position_rev[i] = self.target_rev[i];
             }
         }
         packet
@@ -178,6 +182,7 @@ fn mode_4_replies_carry_the_command_in_motor_units_and_measured_joints_round_tri
     let SessionEvent::Cycle {
         measured,
         all_absolute,
+        following_error: None,
     } = sut.receive(&packet, &mut out).unwrap()
     else {
         panic!("expected a cycle");
@@ -333,4 +338,107 @@ fn an_init_packet_during_the_cyclic_exchange_is_reported_as_a_restart() {
     assert_eq!(sut.state(), SessionState::SyncAfterInit(0));
     let echoed = InitPacket::decode(&out[..INIT_PACKET_LEN]).unwrap();
     assert_eq!(echoed.seq, reply_sequence(init.seq));
+}
+
+#[test]
+fn an_axis_beyond_its_following_error_threshold_is_reported_once_and_answered_with_mode_508() {
+    let start = [0.1, 0.3, -1.2, 0.2, 0.7, -0.4, 0.25];
+    let mut peer = ScriptedC4g::new(start);
+    let mut sut = C4gSession::new();
+    let mut out = vec![0u8; INIT_PACKET_LEN];
+    // The handshake of `handshake`, with thresholds in the init packet: 0.5 gear rotations on
+    // every axis but the fifth, which is left unchecked.
+    for _ in 0..SYNC_PACKETS_BEFORE_INIT {
+        sut.receive(&peer.sync_packet(), &mut out).unwrap();
+    }
+    let (mut init, _) = peer.init_packet();
+    for (i, threshold) in init.following_error_thresholds_rev[0]
+        .iter_mut()
+        .take(AXES)
+        .enumerate()
+    {
+        *threshold = if i == 4 { f32::NAN } else { 0.5 };
+    }
+    let mut bytes = vec![0u8; INIT_PACKET_LEN];
+    init.encode_into(&mut bytes).unwrap();
+    sut.receive(&bytes, &mut out).unwrap();
+    for _ in 0..SYNC_PACKETS_AFTER_INIT {
+        sut.receive(&peer.sync_packet(), &mut out).unwrap();
+    }
+    peer.modes = [AxisMode::AbsolutePosition; AXES];
+    let command = JointCommand {
+        positions: JointVector::from(start),
+        velocities: JointVector::zeros(),
+    };
+    let cycle = |peer: &mut ScriptedC4g, sut: &mut C4gSession, out: &mut [u8]| {
+        let packet = peer.cyclic_packet();
+        let SessionEvent::Cycle {
+            following_error, ..
+        } = sut.receive(&packet, out).unwrap()
+        else {
+            panic!("expected a cycle");
+        };
+        let len = sut.reply(Some(&command), out).unwrap();
+        (following_error, peer.apply(&out[..len]))
+    };
+    // Following its targets: nothing to report.
+    for _ in 0..3 {
+        let (error, reply) = cycle(&mut peer, &mut sut, &mut out);
+        assert_eq!(error, None);
+        assert!(
+            reply
+                .axes()
+                .iter()
+                .all(|a| a.mode == AxisMode::AbsolutePosition)
+        );
+    }
+    // The unchecked fifth axis far off, the second 0.4 off: within its threshold.
+    let held = peer.motor_position_rev;
+    peer.motor_position_rev[4] += 5.0;
+    peer.motor_position_rev[1] += 0.4;
+    let (error, _) = cycle(&mut peer, &mut sut, &mut out);
+    assert_eq!(error, None);
+    // The third 0.75 gear rotations off the target the C4G follows.
+    peer.motor_position_rev = held;
+    peer.motor_position_rev[2] -= 0.75;
+    let (error, reply) = cycle(&mut peer, &mut sut, &mut out);
+    let error = error.expect("the following error is reported");
+    assert_eq!(error.axis, 3);
+    assert_relative_eq!(error.error_rev, 0.75, epsilon = 1e-5);
+    assert_eq!(error.threshold_rev, 0.5);
+    assert!(
+        reply
+            .axes()
+            .iter()
+            .all(|a| a.mode == AxisMode::FollowingError),
+        "every axis answered with mode 508"
+    );
+    // Reported once; the state stays until the C4G restarts.
+    let (error, reply) = cycle(&mut peer, &mut sut, &mut out);
+    assert_eq!(error, None);
+    assert!(
+        reply
+            .axes()
+            .iter()
+            .all(|a| a.mode == AxisMode::FollowingError)
+    );
+    // The C4G drives off and restarts: its init packet follows directly.
+    let (mut init, _) = peer.init_packet();
+    init.following_error_thresholds_rev[0][..AXES].fill(0.5);
+    init.encode_into(&mut bytes).unwrap();
+    assert!(matches!(
+        sut.receive(&bytes, &mut out).unwrap(),
+        SessionEvent::Restarted { .. }
+    ));
+    for _ in 0..SYNC_PACKETS_AFTER_INIT {
+        sut.receive(&peer.sync_packet(), &mut out).unwrap();
+    }
+    let (error, reply) = cycle(&mut peer, &mut sut, &mut out);
+    assert_eq!(error, None);
+    assert!(
+        reply
+            .axes()
+            .iter()
+            .all(|a| a.mode == AxisMode::AbsolutePosition)
+    );
 }
