@@ -31,6 +31,8 @@ struct ScriptedC4g {
     /// The target each axis follows, reported back in every packet.
     target_rev: [f64; AXES],
     modes: [AxisMode; AXES],
+    /// Following-error thresholds its init packet announces (gear rotations; NaN: none).
+    thresholds_rev: [f32; AXES],
 }
 
 impl ScriptedC4g {
@@ -42,6 +44,7 @@ impl ScriptedC4g {
             target_rev: transmission.motor_from_joints(&joints),
             transmission,
             modes: [AxisMode::DrivingOn; AXES],
+            thresholds_rev: [f32::NAN; AXES],
         }
     }
 
@@ -61,6 +64,7 @@ impl ScriptedC4g {
         init.seq = self.next_seq();
         init.sample_time_ms = 2;
         self.transmission.store_in(&mut init);
+        init.following_error_thresholds_rev[0][..AXES].copy_from_slice(&self.thresholds_rev);
         for mode in init.axis_modes[0].iter_mut().take(AXES) {
             *mode = AxisMode::AbsolutePosition.code();
         }
@@ -340,31 +344,21 @@ fn an_init_packet_during_the_cyclic_exchange_is_reported_as_a_restart() {
     assert_eq!(echoed.seq, reply_sequence(init.seq));
 }
 
+/// Whether every axis of `reply` is in `mode`.
+fn all_in(reply: &PacketToC4g, mode: AxisMode) -> bool {
+    reply.axes().iter().all(|a| a.mode == mode)
+}
+
 #[test]
 fn an_axis_beyond_its_following_error_threshold_is_reported_once_and_answered_with_mode_508() {
     let start = [0.1, 0.3, -1.2, 0.2, 0.7, -0.4, 0.25];
     let mut peer = ScriptedC4g::new(start);
     let mut sut = C4gSession::new();
     let mut out = vec![0u8; INIT_PACKET_LEN];
-    // The handshake of `handshake`, with thresholds in the init packet: 0.5 gear rotations on
-    // every axis but the fifth, which is left unchecked.
-    for _ in 0..SYNC_PACKETS_BEFORE_INIT {
-        sut.receive(&peer.sync_packet(), &mut out).unwrap();
-    }
-    let (mut init, _) = peer.init_packet();
-    for (i, threshold) in init.following_error_thresholds_rev[0]
-        .iter_mut()
-        .take(AXES)
-        .enumerate()
-    {
-        *threshold = if i == 4 { f32::NAN } else { 0.5 };
-    }
-    let mut bytes = vec![0u8; INIT_PACKET_LEN];
-    init.encode_into(&mut bytes).unwrap();
-    sut.receive(&bytes, &mut out).unwrap();
-    for _ in 0..SYNC_PACKETS_AFTER_INIT {
-        sut.receive(&peer.sync_packet(), &mut out).unwrap();
-    }
+    // Thresholds of 0.5 gear rotations on every axis but the fifth, which is left unchecked.
+    peer.thresholds_rev = [0.5; AXES];
+    peer.thresholds_rev[4] = f32::NAN;
+    handshake(&mut sut, &mut peer, &mut out);
     peer.modes = [AxisMode::AbsolutePosition; AXES];
     let command = JointCommand {
         positions: JointVector::from(start),
@@ -385,12 +379,7 @@ fn an_axis_beyond_its_following_error_threshold_is_reported_once_and_answered_wi
     for _ in 0..3 {
         let (error, reply) = cycle(&mut peer, &mut sut, &mut out);
         assert_eq!(error, None);
-        assert!(
-            reply
-                .axes()
-                .iter()
-                .all(|a| a.mode == AxisMode::AbsolutePosition)
-        );
+        assert!(all_in(&reply, AxisMode::AbsolutePosition));
     }
     // The unchecked fifth axis far off, the second 0.4 off: within its threshold.
     let held = peer.motor_position_rev;
@@ -407,25 +396,15 @@ fn an_axis_beyond_its_following_error_threshold_is_reported_once_and_answered_wi
     assert_relative_eq!(error.error_rev, 0.75, epsilon = 1e-5);
     assert_eq!(error.threshold_rev, 0.5);
     assert!(
-        reply
-            .axes()
-            .iter()
-            .all(|a| a.mode == AxisMode::FollowingError),
+        all_in(&reply, AxisMode::FollowingError),
         "every axis answered with mode 508"
     );
     // Reported once; the state stays until the C4G restarts.
     let (error, reply) = cycle(&mut peer, &mut sut, &mut out);
     assert_eq!(error, None);
-    assert!(
-        reply
-            .axes()
-            .iter()
-            .all(|a| a.mode == AxisMode::FollowingError)
-    );
+    assert!(all_in(&reply, AxisMode::FollowingError));
     // The C4G drives off and restarts: its init packet follows directly.
-    let (mut init, _) = peer.init_packet();
-    init.following_error_thresholds_rev[0][..AXES].fill(0.5);
-    init.encode_into(&mut bytes).unwrap();
+    let (_, bytes) = peer.init_packet();
     assert!(matches!(
         sut.receive(&bytes, &mut out).unwrap(),
         SessionEvent::Restarted { .. }
@@ -435,10 +414,5 @@ fn an_axis_beyond_its_following_error_threshold_is_reported_once_and_answered_wi
     }
     let (error, reply) = cycle(&mut peer, &mut sut, &mut out);
     assert_eq!(error, None);
-    assert!(
-        reply
-            .axes()
-            .iter()
-            .all(|a| a.mode == AxisMode::AbsolutePosition)
-    );
+    assert!(all_in(&reply, AxisMode::AbsolutePosition));
 }
