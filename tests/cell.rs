@@ -6,7 +6,7 @@
 use std::collections::BTreeSet;
 use std::time::{Duration, Instant};
 
-use monocatch_e2e::{Process, TIMEOUT, free_udp_port, joint_list, unique_domain, watch_pose};
+use monocatch_e2e::{Process, TIMEOUT, start_arm_and_world, unique_domain};
 use shared_types::bus::Bus;
 use shared_types::messages::{CellEvent, ThrowOutcome};
 use shared_types::services::{CELL_EVENTS, DETECTIONS, ESTIMATES, TRUTH};
@@ -16,7 +16,6 @@ const THROWS: u64 = 2;
 #[test]
 fn throws_are_seen_and_judged_by_the_cell_and_only_the_camera_reads_ground_truth() {
     let domain = unique_domain("cell");
-    let address = format!("127.0.0.1:{}", free_udp_port());
     let bus = Bus::open(&domain, "cell-test").expect("the test's bus node");
     let events = bus
         .subscriber::<CellEvent>(&CELL_EVENTS, 64)
@@ -26,49 +25,10 @@ fn throws_are_seen_and_judged_by_the_cell_and_only_the_camera_reads_ground_truth
 
     let files = std::env::temp_dir().join(&domain);
     std::fs::create_dir_all(&files).expect("a directory for the test's files");
-    let ready = watch_pose();
-    let controller_config = files.join("controller.toml");
-    std::fs::write(&controller_config, format!("ready_joints = {ready:?}\n"))
-        .expect("the controller's configuration");
-    let scenario = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../procs/world/scenarios/flying.toml"
-    );
-    let controller = Process::start(
-        "monocatch-controller",
-        &domain,
-        &[
-            "--listen",
-            &address,
-            "--config",
-            controller_config.to_str().expect("a UTF-8 path"),
-        ],
-    );
     let estimator = Process::start("monocatch-estimator", &domain, &[]);
     let detector = Process::start("monocatch-detector", &domain, &[]);
     let camera = Process::start("monocatch-grabber", &domain, &["--source", "sim"]);
-    let throws = THROWS.to_string();
-    let world = Process::start(
-        "monocatch-world",
-        &domain,
-        &[
-            "--scenario",
-            scenario,
-            "--initial-joints",
-            &joint_list(&ready),
-            "--controller",
-            &address,
-            "--throws",
-            &throws,
-            "--first-release-s",
-            "3",
-            "--interval-s",
-            "4",
-            // A stock kernel on a loaded machine misses a 2 ms deadline now and then.
-            "--c4g-policy",
-            "tolerate:10",
-        ],
-    );
+    let (controller, world) = start_arm_and_world(&domain, &files, THROWS as u32, 4.0, 10);
 
     let deadline = Instant::now() + TIMEOUT;
     let mut judged = Vec::new();

@@ -21,8 +21,8 @@ use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 
 use monocatch_e2e::{
-    TIMEOUT, binary, forward_lines, free_udp_port, joint_list, unique_domain, wait_for_exit,
-    watch_pose,
+    FLYING_SCENARIO, TIMEOUT, binary, forward_lines, free_udp_port, joint_list, unique_domain,
+    wait_for_exit, watch_pose,
 };
 use shared_types::bus::{Bus, FrameSubscriber, Subscriber};
 use shared_types::clock::monotonic_nanos;
@@ -72,10 +72,7 @@ impl Drop for Scratch {
 /// test's C4G port, throws until stopped, the camera aimed at the thrower, and a restart delay
 /// long enough that the survivors' output while the killed process is down is plainly seen.
 fn launch_file(address: &str, controller_config: &Path, estimator_config: &Path) -> String {
-    let scenario = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../procs/world/scenarios/flying.toml"
-    );
+    let scenario = FLYING_SCENARIO;
     let joints = joint_list(&watch_pose());
     let controller_config = controller_config.to_str().expect("a UTF-8 path");
     let estimator_config = estimator_config.to_str().expect("a UTF-8 path");

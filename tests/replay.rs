@@ -9,7 +9,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use monocatch_e2e::{Process, free_udp_port, joint_list, json_summary, unique_domain, watch_pose};
+use monocatch_e2e::{Process, json_summary, start_arm_and_world, unique_domain};
 use recorder::payload::{decode_frame, decode_message};
 use recorder::{Recording, ServiceId};
 use shared_types::bus::Message;
@@ -140,16 +140,6 @@ fn record_live(live: &str, files: &Path, live_dir: &Path) {
         &["--out", &path(live_dir), "--services", RECORDED],
     );
     recorder.wait_for_line("recording");
-    let address = format!("127.0.0.1:{}", free_udp_port());
-    let ready = watch_pose();
-    let controller_config = files.join("controller.toml");
-    std::fs::write(&controller_config, format!("ready_joints = {ready:?}\n"))
-        .expect("the controller's configuration");
-    let controller = Process::start(
-        "monocatch-controller",
-        live,
-        &["--listen", &address, "--config", &path(&controller_config)],
-    );
     let estimator_config = waiting_estimator(files);
     let mut estimator = Process::start(
         "monocatch-estimator",
@@ -160,33 +150,9 @@ fn record_live(live: &str, files: &Path, live_dir: &Path) {
     let mut detector = Process::start("monocatch-detector", live, &[]);
     detector.wait_for_line("subscribed to the frames");
     let camera = Process::start("monocatch-grabber", live, &["--source", "sim"]);
-    let scenario = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../procs/world/scenarios/flying.toml"
-    );
-    let world = Process::start(
-        "monocatch-world",
-        live,
-        &[
-            "--scenario",
-            scenario,
-            "--initial-joints",
-            &joint_list(&ready),
-            "--controller",
-            &address,
-            // Two throws, so that a loaded machine losing the ball of one still leaves
-            // estimates to compare.
-            "--throws",
-            "2",
-            "--first-release-s",
-            "3",
-            "--interval-s",
-            "2.5",
-            // A stock kernel on a loaded machine misses a 2 ms deadline now and then.
-            "--c4g-policy",
-            "tolerate:100",
-        ],
-    );
+    // Two throws, so that a loaded machine losing the ball of one still leaves estimates to
+    // compare.
+    let (controller, world) = start_arm_and_world(live, files, 2, 2.5, 100);
     let (status, _) = world.wait();
     assert!(status.success(), "the world exited with {status}");
     // The frames stop first, so that every frame's results are recorded.

@@ -4,7 +4,7 @@
 
 use std::io::{BufRead, BufReader, Read};
 use std::net::UdpSocket;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::OnceLock;
 use std::sync::mpsc::{Receiver, channel};
@@ -199,6 +199,62 @@ pub fn watch_pose() -> [f64; 7] {
         .clik(&target, &start, &ClikOptions::default())
         .expect("the watch pose is reachable");
     solution.q.into()
+}
+
+/// The repository's scenario of flying throws only.
+pub const FLYING_SCENARIO: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/../procs/world/scenarios/flying.toml"
+);
+
+/// Starts the controller on `address` with [`watch_pose`] as its ready pose (its configuration
+/// written into `files`), and the world with `throws` flying throws from that pose, the first
+/// 3 s after start and `interval_s` apart, its C4G tolerating `tolerated_misses` missed reply
+/// deadlines in a row (a stock kernel on a loaded machine misses one now and then). Returns
+/// the controller and the world.
+pub fn start_arm_and_world(
+    domain: &str,
+    files: &Path,
+    throws: u32,
+    interval_s: f64,
+    tolerated_misses: u32,
+) -> (Process, Process) {
+    let address = format!("127.0.0.1:{}", free_udp_port());
+    let ready = watch_pose();
+    let config = files.join("controller.toml");
+    std::fs::write(&config, format!("ready_joints = {ready:?}\n"))
+        .expect("the controller's configuration");
+    let controller = Process::start(
+        "monocatch-controller",
+        domain,
+        &[
+            "--listen",
+            &address,
+            "--config",
+            config.to_str().expect("a UTF-8 path"),
+        ],
+    );
+    let world = Process::start(
+        "monocatch-world",
+        domain,
+        &[
+            "--scenario",
+            FLYING_SCENARIO,
+            "--initial-joints",
+            &joint_list(&ready),
+            "--controller",
+            &address,
+            "--throws",
+            &throws.to_string(),
+            "--first-release-s",
+            "3",
+            "--interval-s",
+            &interval_s.to_string(),
+            "--c4g-policy",
+            &format!("tolerate:{tolerated_misses}"),
+        ],
+    );
+    (controller, world)
 }
 
 /// Joints as the world's `--initial-joints` takes them: comma-separated.
