@@ -190,9 +190,10 @@ fn main() -> anyhow::Result<()> {
     let mut history_buffer: Vec<BallMeasurement> = Vec::with_capacity(2 * HISTORY_BUFFER);
     let mut heartbeat = Heartbeat::named("estimator", std::process::id());
     let mut next_heartbeat_nanos = started_nanos;
+    let mut bad_states = 0u64;
     // Detections taken before the robot states of their time arrived (module docs of
     // `estimator::stream`): their estimates may differ in a replay.
-    let (mut bad_states, mut without_states) = (0u64, 0u64);
+    let mut without_states = 0u64;
     // Detections waiting for the robot states of their time, each with when it arrived.
     let mut waiting: VecDeque<(Detection, u64)> = VecDeque::with_capacity(DETECTION_BUFFER);
 

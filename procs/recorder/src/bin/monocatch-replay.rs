@@ -64,6 +64,8 @@ struct Args {
 
 /// How long `--as-searched` waits for the detection of a frame it published.
 const DETECTION_WAIT_NANOS: u64 = 10_000_000_000;
+/// How long one wait for it lasts before the stop flag and the deadline are checked again.
+const DETECTION_POLL: std::time::Duration = std::time::Duration::from_millis(100);
 
 /// `--as-searched`: the frames the recording's detector searched, and the detection awaited.
 struct AsSearched {
@@ -108,10 +110,10 @@ impl AsSearched {
         };
         let deadline = monotonic_nanos().saturating_add(DETECTION_WAIT_NANOS);
         while !stop.load(Ordering::Relaxed) {
-            while let Some(detection) = self.detections.receive()? {
-                if detection.frame_sequence >= frame {
-                    return Ok(());
-                }
+            if let Some(detection) = self.detections.wait(DETECTION_POLL)?
+                && detection.frame_sequence >= frame
+            {
+                return Ok(());
             }
             anyhow::ensure!(
                 monotonic_nanos() < deadline,
@@ -119,7 +121,6 @@ impl AsSearched {
                  (is a monocatch-detector running there?)",
                 DETECTION_WAIT_NANOS / 1_000_000_000
             );
-            sleep_until_nanos(monotonic_nanos().saturating_add(200_000));
         }
         Ok(())
     }
