@@ -1,12 +1,13 @@
 //! `monocatch ctl …`: talk to the running supervisor of a cell through its control socket.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use anyhow::{Context, bail};
 use clap::{Args, Subcommand};
+use recorder::{Recording, ServiceId};
 use shared_types::services::DEFAULT_DOMAIN;
-use supervisor::control::{ProcessStatus, Request, Response, default_socket_path, request};
+use supervisor::control::{Pace, ProcessStatus, Request, Response, default_socket_path, request};
 
 /// Options of `monocatch ctl`.
 #[derive(Debug, Args)]
@@ -51,6 +52,57 @@ enum CtlCommand {
         #[arg(long = "impl", value_name = "IMPL")]
         implementation: String,
     },
+    /// Record services of the running cell (a recorder process, `recorder` in the status).
+    Record {
+        #[command(subcommand)]
+        command: RecordCommand,
+    },
+    /// Replace a process with a replay of a recording: the process is stopped and the replay
+    /// publishes the recorded services in its place; when the replay ends, or on `restart NAME`,
+    /// the process is started again.
+    Replay {
+        /// The process, as named in the launch file (`grabber` to replay frames into the live
+        /// detector).
+        name: String,
+        /// The recording's directory.
+        recording: PathBuf,
+        /// The services to publish, comma-separated: those the process publishes (`frames`
+        /// for the grabber).
+        #[arg(long)]
+        services: String,
+        /// Playback speed: 2 replays twice as fast as recorded.
+        #[arg(long, default_value_t = 1.0, conflicts_with = "as_searched")]
+        speed: f64,
+        /// Publish only the frames the recording's detector searched, each once the live
+        /// detector has answered the one before: it then reproduces the recorded detections.
+        #[arg(long)]
+        as_searched: bool,
+        /// Start at throw N of the recording (0 the first).
+        #[arg(long)]
+        throw: Option<usize>,
+    },
+}
+
+/// `monocatch ctl record …`.
+#[derive(Debug, Subcommand)]
+enum RecordCommand {
+    /// Start recording to a new directory; answered once the recorder has subscribed.
+    Start {
+        /// The recording's directory (created).
+        out: PathBuf,
+        /// Services to record, comma-separated (frames, detections, estimates, measurements,
+        /// heartbeats, robot_state, gripper, truth, cell_events), or `all`.
+        #[arg(long, default_value = "all")]
+        services: String,
+        /// Ring mode: keep at most this many MiB, deleting the oldest segments.
+        #[arg(long)]
+        ring_mb: Option<u64>,
+        /// Continue the recording already in the directory.
+        #[arg(long)]
+        append: bool,
+    },
+    /// Stop the recorder; answered once the recording is finished.
+    Stop,
 }
 
 /// Sends the request and prints the answer; an error answer is an error of the command.
@@ -79,6 +131,53 @@ pub fn run(args: &CtlArgs) -> anyhow::Result<()> {
             },
             false,
         ),
+        CtlCommand::Record {
+            command:
+                RecordCommand::Start {
+                    out,
+                    services,
+                    ring_mb,
+                    append,
+                },
+        } => {
+            ServiceId::parse_list(services)?;
+            let request = Request::RecordStart {
+                out: std::path::absolute(out)
+                    .with_context(|| format!("the directory {}", out.display()))?,
+                services: services.clone(),
+                ring_mb: *ring_mb,
+                append: *append,
+            };
+            (request, false)
+        }
+        CtlCommand::Record {
+            command: RecordCommand::Stop,
+        } => (Request::RecordStop, false),
+        CtlCommand::Replay {
+            name,
+            recording,
+            services,
+            speed,
+            as_searched,
+            throw,
+        } => {
+            let recording = std::path::absolute(recording)
+                .with_context(|| format!("the recording {}", recording.display()))?;
+            check_replay(&recording, services, *as_searched, *throw)?;
+            let pace = if *as_searched {
+                Pace::AsSearched
+            } else {
+                Pace::Recorded { speed: *speed }
+            };
+            let request = Request::Replay {
+                name: name.clone(),
+                recording,
+                services: services.clone(),
+                pace,
+                throw: *throw,
+            };
+            (request, false)
+        }
     };
     let answer = request(&socket, &what, Duration::from_secs_f64(args.timeout_secs))?;
     match answer {
@@ -91,6 +190,57 @@ pub fn run(args: &CtlArgs) -> anyhow::Result<()> {
         Response::Status { processes } => print!("{}", table(&processes)),
         Response::Done { message } => println!("{message}"),
         Response::Error { error } => bail!("the supervisor refused: {error}"),
+    }
+    Ok(())
+}
+
+/// Refuses, before the process is stopped, a replay the recording cannot serve: one that does
+/// not open, lacks a service asked for or the throw, or (`as_searched`) lacks detections.
+fn check_replay(
+    recording: &Path,
+    services: &str,
+    as_searched: bool,
+    throw: Option<usize>,
+) -> anyhow::Result<()> {
+    let services = ServiceId::parse_list(services)?;
+    let opened = Recording::open(recording)?;
+    for tear in opened.tears() {
+        eprintln!("warning: {tear}; the records before it are replayed");
+    }
+    let holds = |service: ServiceId| {
+        opened
+            .index()
+            .iter()
+            .any(|entry| entry.service == service as u16)
+    };
+    let held: Vec<&str> = ServiceId::ALL
+        .into_iter()
+        .filter(|s| holds(*s))
+        .map(ServiceId::name)
+        .collect();
+    for service in &services {
+        if !holds(*service) {
+            bail!(
+                "{} holds no {}; it holds {}",
+                recording.display(),
+                service.name(),
+                held.join(", ")
+            );
+        }
+    }
+    if as_searched && !(services.contains(&ServiceId::Frames) && holds(ServiceId::Detections)) {
+        bail!(
+            "--as-searched replays frames paced by the recorded detections: --services must              include frames, and the recording must hold detections"
+        );
+    }
+    if let Some(throw) = throw {
+        let throws = opened.throws().len();
+        if throw >= throws {
+            bail!(
+                "--throw {throw}: {} holds {throws} throws (numbered from 0)",
+                recording.display()
+            );
+        }
     }
     Ok(())
 }

@@ -2,12 +2,14 @@
 //!
 //! A client writes one [`Request`](crate::control::Request) as a JSON object on one line and
 //! reads one [`Response`](crate::control::Response) line back; it may then send the next request
-//! on the same connection. Requests that take a while (`restart`, `swap`, `stop`) are answered
-//! once they are done.
+//! on the same connection. Requests that take a while (`restart`, `swap`, `record-start`,
+//! `record-stop`, `replay`, `stop`) are answered once they are done.
 //!
 //! ```text
 //! → {"command":"swap","name":"estimator","impl":"paper"}
 //! ← {"result":"done","message":"estimator now runs pid 4242 with --impl paper; pid 4100 stopped (exit code 0)"}
+//! → {"command":"replay","name":"grabber","recording":"/data/throw-7","services":"frames","pace":"as-searched"}
+//! ← {"result":"done","message":"grabber replaced by a replay of /data/throw-7: pid 4300"}
 //! ```
 
 use std::io::{BufRead, BufReader, ErrorKind, Read, Write};
@@ -18,7 +20,7 @@ use std::time::Duration;
 use serde::{Deserialize, Serialize};
 
 /// A request to the supervisor.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "command", rename_all = "kebab-case", deny_unknown_fields)]
 pub enum Request {
     /// Every process with its state and health.
@@ -40,8 +42,64 @@ pub enum Request {
         #[serde(rename = "impl")]
         implementation: String,
     },
+    /// Start a recorder, shown as process `recorder`, writing `services` to directory `out`;
+    /// answered once it records. A recorder that fails is restarted (its policy is on-failure)
+    /// and continues the recording; the orderly stop stops it last.
+    RecordStart {
+        /// The recording's directory, an absolute path; it must not hold files unless
+        /// `append`.
+        out: PathBuf,
+        /// The services, comma-separated as `monocatch-record --services` takes them.
+        services: String,
+        /// Ring mode: keep at most this many MiB.
+        #[serde(default)]
+        ring_mb: Option<u64>,
+        /// Continue the recording already in `out`.
+        #[serde(default)]
+        append: bool,
+    },
+    /// Stop the recorder; answered once it has finished the recording.
+    RecordStop,
+    /// Replace process `name` with a replay of `recording`: stop it, then publish the recorded
+    /// `services` in its place; answered once the replay runs. When the replay ends (or a
+    /// `restart` of the process ends it) the process is started again.
+    Replay {
+        /// The process, as named in the launch file.
+        name: String,
+        /// The recording's directory, an absolute path.
+        recording: PathBuf,
+        /// The services to publish, comma-separated as `monocatch-replay --services` takes
+        /// them: those the process publishes.
+        services: String,
+        /// How the records are paced.
+        #[serde(default)]
+        pace: Pace,
+        /// Start at this throw of the recording (0 the first) instead of its beginning.
+        #[serde(default)]
+        throw: Option<usize>,
+    },
     /// Stop every process in stop order, then end the supervisor; answered once all stopped.
     Stop,
+}
+
+/// How a replay paces the records it publishes.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", deny_unknown_fields)]
+pub enum Pace {
+    /// With the recorded timing, `speed` times as fast.
+    Recorded {
+        /// 2 replays twice as fast as recorded.
+        speed: f64,
+    },
+    /// Only the frames the recording's detector searched, each once the detection of the one
+    /// before is on the bus (`monocatch-replay --as-searched`).
+    AsSearched,
+}
+
+impl Default for Pace {
+    fn default() -> Self {
+        Self::Recorded { speed: 1.0 }
+    }
 }
 
 /// The answer to a [`Request`].
@@ -70,10 +128,10 @@ pub enum Response {
 pub struct ProcessStatus {
     /// Its name in the launch file.
     pub name: String,
-    /// Its current instance's pid, if one runs.
+    /// Its current instance's pid (or its replay's), if one runs.
     pub pid: Option<u32>,
-    /// `pending`, `starting`, `running`, `swapping`, `backoff`, `stopping`, `restarting` or
-    /// `down`.
+    /// `pending`, `starting`, `running`, `swapping`, `backoff`, `stopping`, `restarting`,
+    /// `replacing` (stopping for a replay), `replaying` or `down`.
     pub state: String,
     /// Times it was started again after its first start (by its policy or an operator).
     pub restarts: u32,
@@ -311,7 +369,9 @@ fn parse_request(line: &[u8]) -> Result<Request, String> {
     let bad = |reason: String| {
         format!(
             "bad request {text:?}: {reason}; expected a JSON object with \"command\" one of \
-             \"status\", \"restart\" (with \"name\"), \"swap\" (with \"name\" and \"impl\"), \"stop\""
+             \"status\", \"restart\" (with \"name\"), \"swap\" (with \"name\" and \"impl\"), \
+             \"record-start\" (with \"out\" and \"services\"), \"record-stop\", \"replay\" (with \
+             \"name\", \"recording\" and \"services\"), \"stop\""
         )
     };
     let request: Request = serde_json::from_str(text).map_err(|e| bad(e.to_string()))?;

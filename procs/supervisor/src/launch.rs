@@ -29,6 +29,18 @@ pub struct Launch {
     /// Indices into `processes` in the order they are stopped: `stop_order` of the file, or the
     /// reverse of the start order.
     pub stop_order: Vec<usize>,
+    /// The programs run on an operator's request.
+    pub tools: Tools,
+}
+
+/// The programs the supervisor runs on an operator's request, resolved like the processes'
+/// binaries but checked only when used: a cell that never records needs no recorder.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Tools {
+    /// The recorder of `record start`; started with `--out DIR --services LIST --append`.
+    pub record: PathBuf,
+    /// The replay of `replay NAME`; started with `RECORDING --services LIST` and its pacing.
+    pub replay: PathBuf,
 }
 
 /// How one process is run.
@@ -173,6 +185,26 @@ struct RawLaunch {
     stop_order: Option<Vec<String>>,
     #[serde(default)]
     process: Vec<RawProcess>,
+    #[serde(default)]
+    tools: RawTools,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawTools {
+    #[serde(default = "default_record")]
+    record: PathBuf,
+    #[serde(default = "default_replay")]
+    replay: PathBuf,
+}
+
+impl Default for RawTools {
+    fn default() -> Self {
+        Self {
+            record: default_record(),
+            replay: default_replay(),
+        }
+    }
 }
 
 #[derive(Debug, Deserialize)]
@@ -262,6 +294,12 @@ fn default_factor() -> f64 {
 fn default_max_delay_secs() -> f64 {
     30.0
 }
+fn default_record() -> PathBuf {
+    "monocatch-record".into()
+}
+fn default_replay() -> PathBuf {
+    "monocatch-replay".into()
+}
 
 impl Launch {
     /// Reads and checks the launch file at `path`; relative binaries are looked up in
@@ -303,6 +341,10 @@ impl Launch {
         Ok(Self {
             processes,
             stop_order,
+            tools: Tools {
+                record: resolve(&raw.tools.record, binary_dir),
+                replay: resolve(&raw.tools.replay, binary_dir),
+            },
         })
     }
 }
@@ -391,24 +433,14 @@ fn check_process(
             ),
         ));
     }
-    let binary = if raw.binary.is_absolute() {
-        raw.binary.clone()
-    } else {
-        binary_dir.join(&raw.binary)
-    };
+    let binary = resolve(&raw.binary, binary_dir);
     let binary_error = |reason| LaunchError::Binary {
         path: path.to_owned(),
         process: raw.name.clone(),
         binary: binary.clone(),
         reason,
     };
-    match std::fs::metadata(&binary) {
-        Err(_) => return Err(binary_error("does not exist")),
-        Ok(meta) if !meta.is_file() || meta.permissions().mode() & 0o111 == 0 => {
-            return Err(binary_error("is not an executable file"));
-        }
-        Ok(_) => {}
-    }
+    check_executable(&binary).map_err(binary_error)?;
     Ok(ProcessSpec {
         binary,
         args: raw.args,
@@ -433,6 +465,26 @@ fn check_process(
         env: raw.env,
         name: raw.name,
     })
+}
+
+/// Whether `binary` is an executable file; if not, why not.
+pub fn check_executable(binary: &Path) -> Result<(), &'static str> {
+    match std::fs::metadata(binary) {
+        Err(_) => Err("does not exist"),
+        Ok(meta) if !meta.is_file() || meta.permissions().mode() & 0o111 == 0 => {
+            Err("is not an executable file")
+        }
+        Ok(_) => Ok(()),
+    }
+}
+
+/// `binary` as given if absolute, otherwise in `binary_dir`.
+fn resolve(binary: &Path, binary_dir: &Path) -> PathBuf {
+    if binary.is_absolute() {
+        binary.to_owned()
+    } else {
+        binary_dir.join(binary)
+    }
 }
 
 /// Sorts the processes so each follows its `after` targets, keeping file order otherwise: at each

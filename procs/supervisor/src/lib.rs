@@ -5,7 +5,8 @@
 //! end per their policy with exponential back-off after removing their dead nodes' resources,
 //! and stops them all in order on SIGINT or SIGTERM. It subscribes to the heartbeats and
 //! publishes nothing. A control socket speaking line-delimited JSON reports the processes' state
-//! and health, and restarts, swaps or stops them (`monocatch ctl`).
+//! and health, and restarts, swaps or stops them, starts and stops a recorder, and replaces a
+//! process with a replay of a recording (`monocatch ctl`).
 //!
 //! ```no_run
 //! use std::path::Path;

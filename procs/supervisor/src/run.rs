@@ -94,6 +94,32 @@ impl Runtime {
                     .swap(&name, &implementation, ticket, now_nanos)
                     .err()
                     .map(|e| e.to_string()),
+                Request::RecordStart {
+                    out,
+                    services,
+                    ring_mb,
+                    append,
+                } => self
+                    .supervisor
+                    .record_start(&out, &services, ring_mb, append, ticket, now_nanos)
+                    .err()
+                    .map(|e| e.to_string()),
+                Request::RecordStop => self
+                    .supervisor
+                    .record_stop(ticket, now_nanos)
+                    .err()
+                    .map(|e| e.to_string()),
+                Request::Replay {
+                    name,
+                    recording,
+                    services,
+                    pace,
+                    throw,
+                } => self
+                    .supervisor
+                    .replay(&name, &recording, &services, pace, throw, ticket, now_nanos)
+                    .err()
+                    .map(|e| e.to_string()),
                 Request::Stop => {
                     self.supervisor.request_stop_for(ticket, now_nanos);
                     None

@@ -18,16 +18,19 @@
 
 mod liveness;
 mod operate;
+mod record;
 
+use std::path::PathBuf;
 use std::process::Child;
 
 pub use operate::{RestartError, SwapError, with_implementation};
+pub use record::{RecordError, ReplayError};
 
 use nix::sys::signal::Signal;
 
 use crate::control::{Response, Ticket};
 use crate::instance::Instance;
-use crate::launch::{Launch, ProcessSpec};
+use crate::launch::{Launch, ProcessSpec, Tools};
 use crate::nodes::{DomainNodes, NodesError};
 use crate::policy::{Decision, Exit, RestartTracker};
 use crate::spawn::{signal_group, spawn};
@@ -43,13 +46,24 @@ struct Swap {
     implementation: String,
 }
 
+/// A replay that takes a process's place once its instance has stopped.
+#[derive(Debug)]
+struct ReplayPlan {
+    ticket: Ticket,
+    /// The replay, run with the process's name, scheduling and environment.
+    spec: ProcessSpec,
+    recording: PathBuf,
+}
+
 /// What follows when a slot's instances have stopped.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug)]
 enum AfterStop {
-    /// It stays down (the orderly stop).
+    /// It stays down (the orderly stop, or an operator's `record stop`).
     Down,
     /// It starts again at once (an operator's restart, answered through the ticket).
     Restart(Ticket),
+    /// A replay runs in its place.
+    Replay(Box<ReplayPlan>),
 }
 
 /// Where one process is in its life.
@@ -70,6 +84,11 @@ enum State {
     Backoff { restart_nanos: u64 },
     /// Its instances are being stopped (they are in `retiring`).
     Stopping { then: AfterStop },
+    /// A replay of `recording` publishes in its place; the process starts again when it ends.
+    Replaying {
+        replay: Instance,
+        recording: PathBuf,
+    },
     /// Ended for good: its policy does not restart it, its restart limit is used up, or the
     /// supervisor stopped it. `exit` is `None` if it never ran.
     Down { exit: Option<Exit> },
@@ -86,8 +105,9 @@ struct Slot {
     last_exit: Option<Exit>,
     /// How the latest instance ended, with the supervisor's reason if it killed it.
     last_end: Option<String>,
-    /// An operator's restart, answered when the new instance is ready.
-    ready_ticket: Option<Ticket>,
+    /// An operator's restart or `record start`, answered when the new instance is ready with
+    /// this message head (`estimator restarted`).
+    ready_ticket: Option<(Ticket, String)>,
 }
 
 /// An instance asked to stop: SIGTERM sent at `term_nanos`, SIGKILL after the grace period. Its
@@ -105,7 +125,11 @@ struct Retiring {
 /// Runs the processes of a launch file in one bus domain.
 #[derive(Debug)]
 pub struct Supervisor {
+    /// The launch file's processes, then the recorder once one was started.
     slots: Vec<Slot>,
+    /// How many of `slots` are the launch file's: those the start sequence starts.
+    launch_slots: usize,
+    tools: Tools,
     stop_order: Vec<usize>,
     domain: String,
     nodes: DomainNodes,
@@ -125,7 +149,7 @@ pub struct Supervisor {
 impl Supervisor {
     /// A supervisor for `launch` in bus domain `domain`; nothing starts before the first step.
     pub fn new(launch: Launch, domain: &str) -> Result<Self, NodesError> {
-        let slots = launch
+        let slots: Vec<Slot> = launch
             .processes
             .into_iter()
             .map(|spec| Slot {
@@ -139,7 +163,9 @@ impl Supervisor {
             })
             .collect();
         Ok(Self {
+            launch_slots: slots.len(),
             slots,
+            tools: launch.tools,
             stop_order: launch.stop_order,
             nodes: DomainNodes::new(domain)?,
             domain: domain.to_owned(),
@@ -195,17 +221,16 @@ impl Supervisor {
         for index in 0..self.slots.len() {
             let slot = &mut self.slots[index];
             let mut abandoned: Vec<(Ticket, &str)> = Vec::new();
-            if let Some(ticket) = slot.ready_ticket.take() {
+            if let Some((ticket, _)) = slot.ready_ticket.take() {
                 abandoned.push((ticket, "restart"));
             }
             let mut replacement = None;
             match &mut slot.state {
-                State::Stopping { then } => {
-                    if let AfterStop::Restart(ticket) = *then {
-                        *then = AfterStop::Down;
-                        abandoned.push((ticket, "restart"));
-                    }
-                }
+                State::Stopping { then } => match std::mem::replace(then, AfterStop::Down) {
+                    AfterStop::Restart(ticket) => abandoned.push((ticket, "restart")),
+                    AfterStop::Replay(plan) => abandoned.push((plan.ticket, "replay")),
+                    AfterStop::Down => {}
+                },
                 State::Running { swap, .. } => {
                     if let Some(swap) = swap.take() {
                         abandoned.push((swap.ticket, "swap"));
@@ -246,13 +271,18 @@ impl Supervisor {
         self.failures == 0
     }
 
-    /// The pids of the running children (also their process group ids): current instances in
-    /// start order, then swap replacements, then instances being stopped.
+    /// The pids of the running children (also their process group ids): current instances (or
+    /// the replays in their place) in start order, then swap replacements, then instances being
+    /// stopped.
     pub fn pids(&self) -> Vec<(String, u32)> {
         let mut pids: Vec<(String, u32)> = Vec::new();
         for slot in &self.slots {
-            if let State::Running { instance, .. } = &slot.state {
-                pids.push((slot.spec.name.clone(), instance.pid()));
+            match &slot.state {
+                State::Running { instance, .. }
+                | State::Replaying {
+                    replay: instance, ..
+                } => pids.push((slot.spec.name.clone(), instance.pid())),
+                _ => {}
             }
         }
         for slot in &self.slots {
@@ -295,6 +325,13 @@ impl Supervisor {
                 self.on_replacement_exit(index, exit);
             }
             let slot = &mut self.slots[index];
+            if let State::Replaying { replay, .. } = &mut slot.state
+                && let Some(exit) = try_reap(&slot.spec.name, &mut replay.child)
+            {
+                self.on_replay_exit(index, exit, now_nanos);
+                continue;
+            }
+            let slot = &mut self.slots[index];
             let State::Running { instance, .. } = &mut slot.state else {
                 continue;
             };
@@ -322,10 +359,10 @@ impl Supervisor {
                     ),
                 );
             }
-            if let Some(ticket) = self.slots[index].ready_ticket.take() {
+            if let Some((ticket, head)) = self.slots[index].ready_ticket.take() {
                 self.answer_error(
                     ticket,
-                    format!("{name} (pid {pid}) {how} before it was ready after the restart"),
+                    format!("{head}, but pid {pid} {how} before it was ready"),
                 );
             }
             if stopping {
@@ -421,23 +458,37 @@ impl Supervisor {
         }
     }
 
-    /// A slot whose instances have all stopped after an operator's restart starts again.
+    /// A slot whose instances have all stopped goes on as its operator asked: it starts again
+    /// after a restart, a replay takes its place, or it stays down.
     fn finish_stopping(&mut self, index: usize, now_nanos: u64) {
-        if let State::Stopping {
-            then: AfterStop::Restart(ticket),
-        } = self.slots[index].state
-            && !self.retiring.iter().any(|r| r.slot == index)
+        if !matches!(self.slots[index].state, State::Stopping { .. })
+            || self.retiring.iter().any(|r| r.slot == index)
         {
-            self.slots[index].ready_ticket = Some(ticket);
-            self.slots[index].operator_restarts += 1;
-            self.start(index, now_nanos);
+            return;
+        }
+        let slot = &mut self.slots[index];
+        let State::Stopping { then } = std::mem::replace(&mut slot.state, State::Pending) else {
+            return;
+        };
+        match then {
+            AfterStop::Restart(ticket) => {
+                slot.ready_ticket = Some((ticket, format!("{} restarted", slot.spec.name)));
+                slot.operator_restarts += 1;
+                self.start(index, now_nanos);
+            }
+            AfterStop::Replay(plan) => self.start_replay(index, *plan, now_nanos),
+            AfterStop::Down => {
+                slot.state = State::Down {
+                    exit: slot.last_exit,
+                };
+            }
         }
     }
 
     /// Starts the processes one at a time in start order, each once the one before is ready. One
     /// that ends for good before it is ready aborts the launch, unless it ended successfully.
     fn advance_start(&mut self, now_nanos: u64) {
-        while let Some(slot) = self.slots.get(self.start_cursor) {
+        while let Some(slot) = self.slots[..self.launch_slots].get(self.start_cursor) {
             match &slot.state {
                 State::Pending => {
                     self.start(self.start_cursor, now_nanos);
@@ -460,7 +511,10 @@ impl Supervisor {
                     self.request_stop(now_nanos);
                     return;
                 }
-                State::Running { .. } | State::Backoff { .. } | State::Stopping { .. } => return,
+                State::Running { .. }
+                | State::Backoff { .. }
+                | State::Stopping { .. }
+                | State::Replaying { .. } => return,
             }
         }
     }
@@ -487,7 +541,7 @@ impl Supervisor {
                 self.failures += 1;
                 tracing::error!(process = %slot.spec.name, "{e}");
                 slot.state = State::Down { exit: None };
-                if let Some(ticket) = slot.ready_ticket.take() {
+                if let Some((ticket, _)) = slot.ready_ticket.take() {
                     self.answers.push((
                         ticket,
                         Response::Error {
@@ -552,6 +606,13 @@ impl Supervisor {
                     if let Some(swap) = swap {
                         self.retire(index, swap.instance, now_nanos, None);
                     }
+                    break;
+                }
+                State::Replaying { replay, .. } => {
+                    slot.state = State::Stopping {
+                        then: AfterStop::Down,
+                    };
+                    self.retire(index, replay, now_nanos, None);
                     break;
                 }
                 State::Stopping { .. } => {

@@ -13,7 +13,7 @@ use std::time::{Duration, Instant};
 use common::{
     MISSING_IMPL, PROCESSING_NANOS, PUBLISHED_PER_BEAT, Scratch, helper, pid_alive, run_helper,
 };
-use supervisor::control::{ProcessStatus, Request, Response, request};
+use supervisor::control::{Pace, ProcessStatus, Request, Response, request};
 
 /// Generous: outcomes are asserted, not timings, on a loaded machine.
 const TIMEOUT: Duration = Duration::from_secs(60);
@@ -319,6 +319,53 @@ fn bad_requests_get_errors_that_name_the_problem_and_change_nothing() {
             implementation: implementation.into(),
         }));
         assert!(message.contains("not an implementation name"), "{message}");
+    }
+    let dir = cell.scratch.0.clone();
+    let record = |out: PathBuf, services: &str| Request::RecordStart {
+        out,
+        services: services.into(),
+        ring_mb: None,
+        append: false,
+    };
+    for (request, needle) in [
+        (record("relative".into(), "frames"), "not an absolute path"),
+        // The scratch directory holds the launch file and the helpers' log.
+        (record(dir.clone(), "frames"), "is not empty"),
+        (
+            record(dir.join("new"), "--all"),
+            "not a comma-separated list",
+        ),
+        (Request::RecordStop, "no recording is under way"),
+    ] {
+        let message = error(cell.ask(&request));
+        assert!(message.contains(needle), "{request:?}: {message}");
+    }
+    let replay = |name: &str, recording: PathBuf, pace: Pace| Request::Replay {
+        name: name.into(),
+        recording,
+        services: "frames".into(),
+        pace,
+        throw: None,
+    };
+    let at_speed = |speed| Pace::Recorded { speed };
+    for (request, needle) in [
+        (replay("ghost", dir.clone(), Pace::AsSearched), "\"ghost\""),
+        (
+            replay("alpha", "relative".into(), Pace::AsSearched),
+            "not an absolute path",
+        ),
+        (
+            replay("alpha", dir.join("none"), Pace::AsSearched),
+            "not a directory",
+        ),
+        (replay("alpha", dir.clone(), at_speed(0.0)), "--speed 0"),
+        (
+            replay("alpha", dir.clone(), at_speed(-2.0)),
+            "not a positive number",
+        ),
+    ] {
+        let message = error(cell.ask(&request));
+        assert!(message.contains(needle), "{request:?}: {message}");
     }
     let after: Vec<Option<u32>> = cell.status().iter().map(|p| p.pid).collect();
     assert_eq!(before, after);

@@ -64,7 +64,22 @@ fn a_minimal_process_gets_the_documented_defaults_and_resolves_next_to_the_super
     assert_eq!(a.stop_grace_nanos, 5_000_000_000);
     assert_eq!((a.nice, a.fifo_priority), (None, None));
     assert!(a.cpus.is_empty() && a.args.is_empty() && a.env.is_empty());
+    // The recorder and the replay are looked up next to the supervisor too, but only when used.
+    assert_eq!(launch.tools.record, dir.join("monocatch-record"));
+    assert_eq!(launch.tools.replay, dir.join("monocatch-replay"));
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn the_tools_table_names_the_recorder_and_the_replay() {
+    let launch = parse(
+        "tools",
+        "[tools]\nrecord = \"/opt/rec\"\nreplay = \"tool\"\n\
+         [[process]]\nname = \"a\"\nbinary = \"tool\"\n",
+    )
+    .expect("valid");
+    assert_eq!(launch.tools.record, Path::new("/opt/rec"));
+    assert!(launch.tools.replay.ends_with("tool"));
 }
 
 #[test]
@@ -183,6 +198,11 @@ fn unknown_keys_are_refused_by_name_at_every_level() {
             "process-key",
             "[[process]]\nname = \"a\"\nbinary = \"tool\"\npriority = 3\n",
             "priority",
+        ),
+        (
+            "tools-key",
+            "[tools]\nplay = \"x\"\n[[process]]\nname = \"a\"\nbinary = \"tool\"\n",
+            "play",
         ),
         (
             "restart-key",

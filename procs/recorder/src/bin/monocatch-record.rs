@@ -1,5 +1,6 @@
 //! `monocatch-record`: writes any set of bus services to a recording until SIGINT/SIGTERM, then
 //! reports what it wrote and the messages it lost (gaps in the publishers' sequence numbers).
+//! Its heartbeats, from once it has subscribed, count the records written.
 
 use std::cell::Cell;
 use std::collections::BTreeMap;
@@ -52,8 +53,10 @@ struct Args {
     segment_mb: Option<u64>,
 }
 
-/// How long one wait lasts before the stop flag is checked again.
-const WAIT: Duration = Duration::from_millis(100);
+/// How long one wait lasts before the stop flag is checked again and a heartbeat is due.
+const WAIT: Duration = Duration::from_millis(50);
+/// Time between heartbeats (ns).
+const HEARTBEAT_PERIOD_NANOS: u64 = 100_000_000;
 
 /// Messages lost per service, seen as gaps in a sequence number the publisher counts.
 #[derive(Debug, Default, Clone, Copy)]
@@ -256,6 +259,9 @@ fn main() -> anyhow::Result<()> {
         .iter()
         .map(|service| source(&bus, *service))
         .collect::<anyhow::Result<Vec<_>>>()?;
+    let heartbeats = bus.publisher(&HEARTBEATS)?;
+    let mut heartbeat = Heartbeat::named("recorder", std::process::id());
+    let mut next_heartbeat_nanos = 0;
     let waitset = bus.waitset()?;
     let mut records: BTreeMap<&'static str, u64> = BTreeMap::new();
     {
@@ -281,6 +287,14 @@ fn main() -> anyhow::Result<()> {
             // Every subscriber is drained after any wake-up: cheap, and nothing waits for a
             // second wake-up.
             drain_all(&sources, &mut writer, &mut records)?;
+            let now_nanos = monotonic_nanos();
+            if now_nanos >= next_heartbeat_nanos {
+                heartbeat.stamp_nanos = now_nanos;
+                heartbeat.published = records.values().sum();
+                heartbeats.publish(&heartbeat)?;
+                heartbeat.sequence += 1;
+                next_heartbeat_nanos = now_nanos + HEARTBEAT_PERIOD_NANOS;
+            }
         }
     }
     // What arrived between the last wake-up and the signal.

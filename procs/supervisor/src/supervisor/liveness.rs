@@ -146,9 +146,8 @@ impl Supervisor {
             if !instance.ready && instance.killed_for.is_none() && is_ready(instance) {
                 instance.ready = true;
                 tracing::info!(process = %spec.name, pid = instance.pid(), "ready");
-                if let Some(ticket) = slot.ready_ticket.take() {
-                    let message =
-                        format!("{} restarted: pid {} is ready", spec.name, instance.pid());
+                if let Some((ticket, head)) = slot.ready_ticket.take() {
+                    let message = format!("{head}: pid {} is ready", instance.pid());
                     self.answers.push((ticket, Response::Done { message }));
                 }
             }

@@ -107,7 +107,7 @@ impl Supervisor {
         self.slots.iter().position(|slot| slot.spec.name == name)
     }
 
-    fn names(&self) -> Vec<String> {
+    pub(super) fn names(&self) -> Vec<String> {
         self.slots
             .iter()
             .map(|slot| slot.spec.name.clone())
@@ -116,7 +116,8 @@ impl Supervisor {
 
     /// Stops process `name` (SIGTERM, SIGKILL after its grace period) and starts it again at
     /// once, without using up its policy's restarts; a process that is down or in back-off is
-    /// started at once. Answered through `ticket` when the new instance is ready.
+    /// started at once, one replaced by a replay once the replay has stopped. Answered through
+    /// `ticket` when the new instance is ready.
     pub fn restart(
         &mut self,
         name: &str,
@@ -167,6 +168,14 @@ impl Supervisor {
                     name: name.to_owned(),
                     what: "restarted",
                 })
+            }
+            State::Replaying { replay, .. } => {
+                tracing::info!(process = %name, pid = replay.pid(), "restart asked for; ending the replay");
+                slot.state = State::Stopping {
+                    then: AfterStop::Restart(ticket),
+                };
+                self.retire(index, replay, now_nanos, None);
+                Ok(())
             }
             State::Backoff { .. } | State::Down { .. } => {
                 tracing::info!(process = %name, "restart asked for; starting it now");
@@ -279,7 +288,7 @@ impl Supervisor {
         self.retire(index, old, now_nanos, Some((swap.ticket, message)));
     }
 
-    fn state_name(&self, index: usize) -> String {
+    pub(super) fn state_name(&self, index: usize) -> String {
         let slot = &self.slots[index];
         match &slot.state {
             State::Pending => "pending",
@@ -290,7 +299,11 @@ impl Supervisor {
             State::Stopping {
                 then: AfterStop::Restart(_),
             } => "restarting",
+            State::Stopping {
+                then: AfterStop::Replay(_),
+            } => "replacing",
             State::Stopping { .. } => "stopping",
+            State::Replaying { .. } => "replaying",
             State::Down { .. } => "down",
         }
         .to_owned()
@@ -303,6 +316,7 @@ impl Supervisor {
                 let slot = &self.slots[index];
                 let (instance, swap) = match &slot.state {
                     State::Running { instance, swap } => (Some(instance), swap.as_ref()),
+                    State::Replaying { replay, .. } => (Some(replay), None),
                     _ => (None, None),
                 };
                 let beats = instance.and_then(|i| i.beats);
