@@ -12,17 +12,13 @@
 //! most the record in flight is `procs/recorder/tests/record_replay.rs`'s to show.
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::sync::mpsc::Receiver;
 use std::time::{Duration, Instant};
 
-use nix::sys::signal::{Signal, kill};
-use nix::unistd::Pid;
+use nix::sys::signal::Signal;
 
 use monocatch_e2e::{
-    FLYING_SCENARIO, TIMEOUT, binary, forward_lines, free_udp_port, joint_list, unique_domain,
-    wait_for_exit, watch_pose,
+    Scratch, Status, Supervisor, TIMEOUT, cell_launch_file, free_udp_port, signal,
+    still_arm_controller_config, unique_domain,
 };
 use shared_types::bus::{Bus, FrameSubscriber, Subscriber};
 use shared_types::clock::monotonic_nanos;
@@ -43,201 +39,6 @@ const PROCESSES: [&str; 5] = ["world", "grabber", "detector", "estimator", "cont
 /// before it drives off. A controller without SCHED_FIFO on a loaded machine misses 10 in a row
 /// now and then; a spontaneous drive-off would blur the one the controller's death causes.
 const TOLERATED_MISSES: u32 = 100;
-
-/// A directory of the test's own (launch file, controller configuration, control socket);
-/// removed when dropped.
-struct Scratch(PathBuf);
-
-impl Scratch {
-    fn new(domain: &str) -> Self {
-        let dir = std::env::temp_dir().join(domain);
-        std::fs::create_dir_all(&dir).expect("a directory for the test's files");
-        Self(dir)
-    }
-
-    fn write(&self, name: &str, text: &str) -> PathBuf {
-        let path = self.0.join(name);
-        std::fs::write(&path, text).expect("write a file of the test");
-        path
-    }
-}
-
-impl Drop for Scratch {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
-
-/// The launch file of the whole cell, as `procs/supervisor/launch/cell.toml` has it, with the
-/// test's C4G port, throws until stopped, the camera aimed at the thrower, and a restart delay
-/// long enough that the survivors' output while the killed process is down is plainly seen.
-fn launch_file(address: &str, controller_config: &Path, estimator_config: &Path) -> String {
-    let scenario = FLYING_SCENARIO;
-    let joints = joint_list(&watch_pose());
-    let controller_config = controller_config.to_str().expect("a UTF-8 path");
-    let estimator_config = estimator_config.to_str().expect("a UTF-8 path");
-    // Plain log lines (no colour codes), so that the test can read the world's.
-    let common = r#"env = { NO_COLOR = "1", RUST_LOG = "info" }
-restart = { policy = "on-failure", limit = 3, initial_delay_secs = 1.0 }"#;
-    format!(
-        r#"
-stop_order = ["controller", "estimator", "detector", "grabber", "world"]
-
-[[process]]
-name = "world"
-binary = "monocatch-world"
-# Throws until stopped, 3 s apart: a flight lasts about a second, so throws follow each other
-# with short pauses.
-args = ["--scenario", "{scenario}", "--controller", "{address}", "--throws", "0",
-        "--first-release-s", "3", "--interval-s", "3", "--initial-joints", "{joints}",
-        "--c4g-policy", "tolerate:{TOLERATED_MISSES}"]
-{common}
-
-[[process]]
-name = "grabber"
-binary = "monocatch-grabber"
-args = ["--source", "sim"]
-after = ["world"]
-{common}
-
-[[process]]
-name = "detector"
-binary = "monocatch-detector"
-after = ["grabber"]
-{common}
-
-[[process]]
-name = "estimator"
-binary = "monocatch-estimator"
-args = ["--impl", "paper", "--config", "{estimator_config}"]
-after = ["detector"]
-ready = "heartbeat"
-# Generous: a loaded machine must not make it look hung, which would restart a process this
-# test counts as a survivor.
-heartbeat_timeout_secs = 30.0
-ready_timeout_secs = 60.0
-{common}
-
-[[process]]
-name = "controller"
-binary = "monocatch-controller"
-args = ["--listen", "{address}", "--config", "{controller_config}"]
-after = ["estimator"]
-# Ready on settling: its heartbeats pause while the C4G is silent or driven off.
-ready = "settle"
-{common}
-"#
-    )
-}
-
-/// One process as `monocatch ctl status --json` reports it.
-#[derive(Debug, Clone, PartialEq)]
-struct Status {
-    pid: Option<u32>,
-    state: String,
-    restarts: u64,
-}
-
-impl Status {
-    fn running_pid(&self) -> Option<u32> {
-        (self.state == "running").then_some(self.pid).flatten()
-    }
-}
-
-/// The running supervisor, its stderr (its log and its children's, which share it) read line by
-/// line; killed, with its children, when dropped.
-struct Supervisor {
-    child: Child,
-    log: Receiver<String>,
-    seen: Vec<String>,
-    socket: PathBuf,
-}
-
-impl Supervisor {
-    fn start(launch: &Path, domain: &str, socket: PathBuf) -> Self {
-        let mut child = Command::new(binary("monocatch-supervisor"))
-            .arg(launch)
-            .args(["--domain", domain, "--socket"])
-            .arg(&socket)
-            .stdin(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("start the supervisor");
-        let log = forward_lines(child.stderr.take().expect("piped"), true);
-        Self {
-            child,
-            log,
-            seen: Vec::new(),
-            socket,
-        }
-    }
-
-    /// Every process by name, as the supervisor reports it.
-    fn status(&self) -> BTreeMap<String, Status> {
-        self.try_status().unwrap_or_else(|e| panic!("{e}"))
-    }
-
-    /// The status, or why `monocatch ctl status` failed (e.g. no control socket yet).
-    fn try_status(&self) -> Result<BTreeMap<String, Status>, String> {
-        let output = Command::new(binary("monocatch"))
-            .args(["ctl", "status", "--json", "--socket"])
-            .arg(&self.socket)
-            .stdin(Stdio::null())
-            .output()
-            .expect("run monocatch ctl status");
-        if !output.status.success() {
-            return Err(format!(
-                "ctl status failed: {}",
-                String::from_utf8_lossy(&output.stderr)
-            ));
-        }
-        let processes: serde_json::Value =
-            serde_json::from_slice(&output.stdout).expect("a JSON status");
-        let processes = processes.as_array().expect("an array of processes");
-        Ok(processes
-            .iter()
-            .map(|p| {
-                let status = Status {
-                    pid: p["pid"].as_u64().map(|pid| pid as u32),
-                    state: p["state"].as_str().expect("a state").to_owned(),
-                    restarts: p["restarts"].as_u64().expect("a restart count"),
-                };
-                (p["name"].as_str().expect("a name").to_owned(), status)
-            })
-            .collect())
-    }
-
-    fn saw(&mut self, needle: &str) -> bool {
-        self.seen.extend(self.log.try_iter());
-        self.seen.iter().any(|line| line.contains(needle))
-    }
-
-    /// SIGTERM: every process stops in stop order; returns whether the supervisor succeeded and
-    /// its whole log.
-    fn stop(mut self) -> (bool, Vec<String>) {
-        signal(self.child.id(), Signal::SIGTERM);
-        let status = wait_for_exit(&mut self.child, "the supervisor");
-        // The log ends when the supervisor and every child holding its stderr are gone.
-        while let Ok(line) = self.log.recv_timeout(TIMEOUT) {
-            self.seen.push(line);
-        }
-        (status.success(), std::mem::take(&mut self.seen))
-    }
-}
-
-impl Drop for Supervisor {
-    fn drop(&mut self) {
-        // The children have the supervisor's death as their parent-death signal.
-        if let Ok(None) = self.child.try_wait() {
-            let _ = self.child.kill();
-            let _ = self.child.wait();
-        }
-    }
-}
-
-fn signal(pid: u32, signal: Signal) {
-    kill(Pid::from_raw(pid as i32), signal).expect("send a signal");
-}
 
 /// What the test reads on the bus.
 struct Watch {
@@ -396,33 +197,20 @@ fn each_process_killed_during_a_throw_is_restarted_while_the_others_run_on() {
     let domain = unique_domain("faults");
     let scratch = Scratch::new(&domain);
     let address = format!("127.0.0.1:{}", free_udp_port());
-    // The arm keeps its watch pose, barely moving: the camera stays on the thrower for every
-    // throw, and no motion of the arm drives the C4G off (a following error, a target's
-    // acceleration). This test judges faults, not catches.
-    let controller_config = scratch.write(
-        "controller.toml",
-        &format!(
-            "ready_joints = {:?}\n\
-             baseline_length_m = 0.0\n\
-             null_space_gain = 0.0\n\
-             alignment_gain_per_s = 0.001\n\
-             max_cartesian_velocity_mps = 0.001\n\
-             max_cartesian_acceleration_mps2 = 0.001\n\
-             max_track_acceleration_mps2 = 0.001\n\
-             max_position_correction_mps = 0.001\n\
-             max_correction_acceleration_mps2 = 0.001\n\
-             max_angular_velocity_rad_per_s = 0.001\n\
-             max_correction_angular_acceleration_rad_per_s2 = 0.001\n",
-            watch_pose()
-        ),
-    );
+    // This test judges faults, not catches.
+    let controller_config = scratch.write("controller.toml", &still_arm_controller_config());
     // The still camera sees a ball for a few frames of its flight, fewer than the paper's 45
     // before its first estimate. This test needs estimates to flow, not good ones.
     let estimator_config =
         scratch.write("estimator.toml", "[paper.linear]\nmin_measurements = 5\n");
     let launch = scratch.write(
         "launch.toml",
-        &launch_file(&address, &controller_config, &estimator_config),
+        &cell_launch_file(
+            &address,
+            &controller_config,
+            &estimator_config,
+            TOLERATED_MISSES,
+        ),
     );
     // The test's subscribers exist before any publisher, so they miss nothing.
     let bus = Bus::open(&domain, "faults-test").expect("the test's bus node");

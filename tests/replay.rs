@@ -9,7 +9,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use monocatch_e2e::{Process, json_summary, start_arm_and_world, unique_domain};
+use monocatch_e2e::{Process, Scratch, json_summary, start_arm_and_world, unique_domain};
 use recorder::payload::{decode_frame, decode_message};
 use recorder::{Recording, ServiceId};
 use shared_types::bus::Message;
@@ -82,25 +82,6 @@ fn stop(process: Process) {
     process.terminate();
     let (status, _) = process.wait();
     assert!(status.success(), "a process exited with {status}");
-}
-
-/// The test's directory, removed when dropped, also when the test fails: recordings of frames
-/// take hundreds of megabytes.
-struct Scratch(PathBuf);
-
-impl Scratch {
-    fn new(name: &str) -> Self {
-        let dir = std::env::temp_dir().join(name);
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).expect("a directory for the test's files");
-        Self(dir)
-    }
-}
-
-impl Drop for Scratch {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
 }
 
 fn open(dir: &Path) -> Recording {

@@ -1,0 +1,304 @@
+//! Recording and replay from the operator command: the whole simulated cell runs under its
+//! supervisor; `monocatch ctl record start` records a throw's frames and detections,
+//! `monocatch ctl replay grabber` replaces the camera with that recording, and the live detector
+//! finds the ball in the replayed frames where the recorded detector found it. When the replay
+//! ends the supervisor starts the camera again. Requests a recording cannot serve are refused
+//! by name, and the running cell is untouched.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use monocatch_e2e::{
+    Scratch, Supervisor, TIMEOUT, cell_launch_file, free_udp_port, still_arm_controller_config,
+    unique_domain,
+};
+use recorder::payload::{decode_frame, decode_message};
+use recorder::{Recording, ServiceId};
+use shared_types::bus::{Bus, Subscriber};
+use shared_types::messages::Detection;
+use shared_types::services::DETECTIONS;
+
+/// A frame as detections name it: its sequence number and exposure end. A restarted camera
+/// counts its frames from 0 again, so the number alone does not tell a replayed frame from a
+/// live one.
+type FrameKey = (u64, u64);
+
+fn key(detection: &Detection) -> FrameKey {
+    (detection.frame_sequence, detection.exposure_end_nanos)
+}
+
+/// The detections that arrived, by frame.
+#[derive(Default)]
+struct Detections(BTreeMap<FrameKey, Detection>);
+
+impl Detections {
+    fn take(&mut self, subscriber: &Subscriber<Detection>) {
+        while let Some(detection) = subscriber.receive().expect("receive a detection") {
+            self.0.insert(key(&detection), detection);
+        }
+    }
+
+    fn with_ball(&self) -> usize {
+        self.0.values().filter(|d| d.best().is_some()).count()
+    }
+}
+
+/// Takes detections until `done` holds, failing after the time-out.
+fn collect_until(
+    subscriber: &Subscriber<Detection>,
+    into: &mut Detections,
+    what: &str,
+    mut done: impl FnMut(&Detections) -> bool,
+) {
+    let deadline = Instant::now() + TIMEOUT;
+    loop {
+        into.take(subscriber);
+        if done(into) {
+            return;
+        }
+        assert!(Instant::now() < deadline, "timed out waiting until {what}");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+/// The recorded detections of the recorded frames, by frame: what a replay of the frames paced
+/// by their detections publishes. (The recording may begin with detections of frames from
+/// before the recorder subscribed.)
+fn recorded_detections(recording: &Recording) -> BTreeMap<FrameKey, Detection> {
+    let mut frames = BTreeSet::new();
+    let mut detections = BTreeMap::new();
+    for position in 0..recording.len() {
+        let record = recording.record(position).expect("an intact record");
+        match record.service {
+            ServiceId::Frames => {
+                let (header, _) = decode_frame(record.payload).expect("a frame");
+                frames.insert((header.sequence, header.exposure_end_nanos));
+            }
+            ServiceId::Detections => {
+                let detection: Detection = decode_message(record.payload).expect("a detection");
+                detections.insert(key(&detection), detection);
+            }
+            _ => {}
+        }
+    }
+    detections.retain(|frame, _| frames.contains(frame));
+    detections
+}
+
+fn refused(supervisor: &Supervisor, args: &[&str]) -> String {
+    match supervisor.ctl(args) {
+        Ok(output) => panic!("ctl {args:?} was accepted: {output}"),
+        Err(error) => error,
+    }
+}
+
+fn path(dir: &Path) -> &str {
+    dir.to_str().expect("a UTF-8 path")
+}
+
+#[test]
+fn a_throw_recorded_from_the_operator_command_replays_in_place_of_the_camera() {
+    let domain = unique_domain("operate");
+    let scratch = Scratch::new(&domain);
+    let address = format!("127.0.0.1:{}", free_udp_port());
+    let controller_config = scratch.write("controller.toml", &still_arm_controller_config());
+    let estimator_config = scratch.write("estimator.toml", "");
+    let launch = scratch.write(
+        "launch.toml",
+        &cell_launch_file(&address, &controller_config, &estimator_config, 100),
+    );
+    let bus = Bus::open(&domain, "operate-test").expect("the test's bus node");
+    let detections: Subscriber<Detection> = bus
+        .subscriber(&DETECTIONS, DETECTIONS.qos.subscriber_max_buffer)
+        .expect("a detection subscriber");
+    let mut supervisor = Supervisor::start(&launch, &domain, scratch.0.join("ctl.sock"));
+    let deadline = Instant::now() + TIMEOUT;
+    let grabber_pid = loop {
+        if let Ok(status) = supervisor.try_status()
+            && status.values().all(|p| p.state == "running")
+        {
+            break status["grabber"].pid.expect("the grabber runs");
+        }
+        assert!(Instant::now() < deadline, "the cell did not come up");
+        std::thread::sleep(Duration::from_millis(100));
+    };
+
+    // Record until the detector has found a ball in 20 frames, and a little more.
+    let recording_dir = scratch.0.join("recording");
+    let answer = supervisor
+        .ctl(&[
+            "record",
+            "start",
+            path(&recording_dir),
+            "--services",
+            "frames,detections",
+        ])
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert!(
+        answer.contains("recording frames,detections to"),
+        "{answer}"
+    );
+    assert_eq!(supervisor.status()["recorder"].state, "running");
+    let mut live = Detections::default();
+    live.take(&detections);
+    let before = live.with_ball();
+    collect_until(&detections, &mut live, "20 frames show the ball", |d| {
+        d.with_ball() >= before + 20
+    });
+    std::thread::sleep(Duration::from_millis(300));
+    let answer = supervisor
+        .ctl(&["record", "stop"])
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert!(answer.contains("is finished"), "{answer}");
+    assert!(answer.contains("exit code 0"), "{answer}");
+    assert_eq!(supervisor.status()["recorder"].state, "down");
+
+    let recording = Recording::open(&recording_dir).expect("the recording opens");
+    assert!(
+        recording.tears().is_empty(),
+        "a stopped recorder tears nothing"
+    );
+    let recorded = recorded_detections(&recording);
+    let recorded_with_ball: Vec<FrameKey> = recorded
+        .iter()
+        .filter(|(_, d)| d.best().is_some())
+        .map(|(k, _)| *k)
+        .collect();
+    assert!(
+        recorded_with_ball.len() >= 10,
+        "the recording holds {} detections of the ball",
+        recorded_with_ball.len()
+    );
+
+    // What the recording cannot serve is refused, naming the problem; the cell runs on.
+    let error = refused(
+        &supervisor,
+        &[
+            "record",
+            "start",
+            path(&recording_dir),
+            "--services",
+            "frames",
+        ],
+    );
+    assert!(error.contains("is not empty"), "{error}");
+    let error = refused(
+        &supervisor,
+        &[
+            "replay",
+            "grabber",
+            path(&recording_dir),
+            "--services",
+            "truth",
+        ],
+    );
+    assert!(error.contains("holds no truth"), "{error}");
+    let error = refused(
+        &supervisor,
+        &[
+            "replay",
+            "camera",
+            path(&recording_dir),
+            "--services",
+            "frames",
+        ],
+    );
+    assert!(error.contains("no process is named \"camera\""), "{error}");
+    let error = refused(
+        &supervisor,
+        &[
+            "replay",
+            "grabber",
+            path(&scratch.0.join("none")),
+            "--services",
+            "frames",
+        ],
+    );
+    assert!(error.contains("none"), "{error}");
+    let status = supervisor.status();
+    assert_eq!(status["grabber"].pid, Some(grabber_pid), "{status:?}");
+    assert_eq!(status["grabber"].state, "running");
+
+    // The replay takes the camera's place: the live detector searches exactly the frames the
+    // recorded one did.
+    let mut replayed = Detections::default();
+    let answer = supervisor
+        .ctl(&[
+            "replay",
+            "grabber",
+            path(&recording_dir),
+            "--services",
+            "frames",
+            "--as-searched",
+        ])
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert!(
+        answer.contains("grabber replaced by a replay of"),
+        "{answer}"
+    );
+    collect_until(
+        &detections,
+        &mut replayed,
+        "every recorded frame is searched again",
+        |d| recorded.keys().all(|k| d.0.contains_key(k)),
+    );
+    let mut agreeing = 0;
+    for frame in &recorded_with_ball {
+        let (Some(now), Some(then)) = (replayed.0[frame].best(), recorded[frame].best()) else {
+            continue;
+        };
+        let offset_px =
+            (now.centre_x_px - then.centre_x_px).hypot(now.centre_y_px - then.centre_y_px);
+        assert!(
+            offset_px < 0.5,
+            "frame {frame:?}: the ball at ({:.2}, {:.2}) px, recorded at ({:.2}, {:.2}) px",
+            now.centre_x_px,
+            now.centre_y_px,
+            then.centre_x_px,
+            then.centre_y_px
+        );
+        agreeing += 1;
+    }
+    // The detector's tracking windows carry over from the live frames before the replay, so
+    // the first replayed frames may be searched otherwise than they were recorded.
+    assert!(
+        agreeing + 3 >= recorded_with_ball.len(),
+        "the ball was found again in {agreeing} of {} frames",
+        recorded_with_ball.len()
+    );
+
+    // Once the replay has ended the camera runs again, and live frames are detected.
+    let deadline = Instant::now() + TIMEOUT;
+    let restarted = loop {
+        let status = supervisor.status();
+        if let Some(pid) = status["grabber"].running_pid()
+            && pid != grabber_pid
+        {
+            break status["grabber"].clone();
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the camera did not start again: {status:?}"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    assert_eq!(restarted.restarts, 1, "{restarted:?}");
+    let mut after = Detections::default();
+    collect_until(
+        &detections,
+        &mut after,
+        "live frames are detected again",
+        |d| {
+            d.0.keys()
+                .any(|k| !recorded.contains_key(k) && !live.0.contains_key(k))
+        },
+    );
+    assert!(
+        supervisor.saw("ended (exit code 0)"),
+        "the replay ended cleanly"
+    );
+
+    let (succeeded, log) = supervisor.stop();
+    assert!(succeeded, "the supervisor failed:\n{}", log.join("\n"));
+}
