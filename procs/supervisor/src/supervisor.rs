@@ -110,6 +110,21 @@ struct Slot {
     ready_ticket: Option<(Ticket, String)>,
 }
 
+impl Slot {
+    /// A process not started yet.
+    fn new(spec: ProcessSpec) -> Self {
+        Self {
+            tracker: RestartTracker::new(spec.restart),
+            spec,
+            state: State::Pending,
+            operator_restarts: 0,
+            last_exit: None,
+            last_end: None,
+            ready_ticket: None,
+        }
+    }
+}
+
 /// An instance asked to stop: SIGTERM sent at `term_nanos`, SIGKILL after the grace period. Its
 /// exit does not go through the restart policy.
 #[derive(Debug)]
@@ -149,19 +164,7 @@ pub struct Supervisor {
 impl Supervisor {
     /// A supervisor for `launch` in bus domain `domain`; nothing starts before the first step.
     pub fn new(launch: Launch, domain: &str) -> Result<Self, NodesError> {
-        let slots: Vec<Slot> = launch
-            .processes
-            .into_iter()
-            .map(|spec| Slot {
-                tracker: RestartTracker::new(spec.restart),
-                spec,
-                state: State::Pending,
-                operator_restarts: 0,
-                last_exit: None,
-                last_end: None,
-                ready_ticket: None,
-            })
-            .collect();
+        let slots: Vec<Slot> = launch.processes.into_iter().map(Slot::new).collect();
         Ok(Self {
             launch_slots: slots.len(),
             slots,

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use crate::control::{Pace, Ticket};
 use crate::instance::Instance;
 use crate::launch::{ProcessSpec, Readiness, check_executable};
-use crate::policy::{Backoff, Exit, RestartConfig, RestartPolicy, RestartTracker};
+use crate::policy::{Backoff, Exit, RestartConfig, RestartPolicy};
 use crate::spawn::spawn;
 
 use super::{AfterStop, ReplayPlan, Slot, State, Supervisor};
@@ -193,13 +193,8 @@ impl Supervisor {
             env: Default::default(),
         };
         let slot = Slot {
-            tracker: RestartTracker::new(spec.restart),
-            spec,
-            state: State::Pending,
-            operator_restarts: 0,
-            last_exit: None,
-            last_end: None,
             ready_ticket: Some((ticket, format!("recording {services} to {}", out.display()))),
+            ..Slot::new(spec)
         };
         let index = match recorder {
             Some(index) => {
