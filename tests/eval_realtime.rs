@@ -1,11 +1,13 @@
 //! `monocatch eval --realtime`: a throw made by the world process, seen and caught by the
 //! pipeline's processes under the supervisor, judged by the cell's gripper, graded against the
 //! cell's ground truth, and profiled from the stamps of the pipeline's messages; while the
-//! estimator tracks each throw, it is hot-swapped for a new instance, and the controller misses
-//! at most one frame's estimate across the swap. That the throw is then still caught is asserted
-//! in lockstep (`eval::lockstep`'s swap test), where the cell's judgement of a throw is the
-//! same every run: here, on a loaded two-core machine, the arm's own misses (knocked away with
-//! a final catch point within a centimetre) come and go with the load, swap or no swap.
+//! estimator tracks each throw, it is hot-swapped for a new instance, the controller misses at
+//! most one frame's estimate across the swap, and throws are still caught. On a loaded two-core
+//! machine the arm's own misses (knocked away with a final catch point within a centimetre) come
+//! and go with the load, swap or no swap, so the test asks for a catch in one of six swapped
+//! throws (about three in four are caught); that every throw the swap leaves unharmed is caught
+//! the same is asserted in lockstep (`eval::lockstep`'s swap test), where the cell's judgement is
+//! the same every run.
 
 use std::process::{Child, Command, Stdio};
 
@@ -30,7 +32,7 @@ fn a_real_time_campaign_judges_grades_and_profiles_its_throws_across_estimator_s
     std::fs::create_dir_all(&dir).expect("a directory for the test's files");
     let json_path = dir.join("campaign.json");
     let child = Command::new(binary("monocatch"))
-        .args(["eval", "--realtime", "--throws", "3", "--class", "flying"])
+        .args(["eval", "--realtime", "--throws", "6", "--class", "flying"])
         // A stock kernel on a loaded machine misses a 2 ms deadline now and then.
         .args(["--c4g-policy", "tolerate:100"])
         .args([
@@ -55,11 +57,12 @@ fn a_real_time_campaign_judges_grades_and_profiles_its_throws_across_estimator_s
     let json: serde_json::Value = serde_json::from_str(&text).expect("JSON");
     assert_eq!(json["mode"], "realtime");
     let throws = json["throws"].as_array().expect("throws");
-    assert_eq!(throws.len(), 3, "{text}");
+    assert_eq!(throws.len(), 6, "{text}");
     // The campaign ends only once the cell has judged every throw. Now and then a throw's ball
     // is lost before its first estimate, so the grading is asserted of the throws estimated,
     // and at least one must be.
     let mut estimated = 0;
+    let mut caught = 0;
     for throw in throws {
         assert_eq!(throw["class"], "flying");
         let estimates = throw["estimates"].as_array().expect("graded estimates");
@@ -91,8 +94,12 @@ fn a_real_time_campaign_judges_grades_and_profiles_its_throws_across_estimator_s
             throw["frames_without_estimate"].as_u64() <= Some(1),
             "{throw}"
         );
+        if throw["outcome"] == "caught" {
+            caught += 1;
+        }
     }
     assert!(estimated > 0, "no throw was estimated: {text}");
+    assert!(caught > 0, "no throw was caught across its swap: {text}");
     let profile = &json["profile"];
     for stage in profile["stages"].as_array().expect("stages") {
         assert!(
