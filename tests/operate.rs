@@ -1,9 +1,10 @@
-//! Recording and replay from the operator command: the whole simulated cell runs under its
+//! The operator command on the running cell: the whole simulated cell runs under its
 //! supervisor; `monocatch ctl record start` records a throw's frames and detections,
 //! `monocatch ctl replay grabber` replaces the camera with that recording, and the live detector
 //! finds the ball in the replayed frames where the recorded detector found it. When the replay
 //! ends the supervisor starts the camera again. Requests a recording cannot serve are refused
-//! by name, and the running cell is untouched.
+//! by name, and the running cell is untouched. Then `restart` and `swap` replace the detector
+//! and the estimator.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
@@ -98,7 +99,7 @@ fn path(dir: &Path) -> &str {
 }
 
 #[test]
-fn a_throw_recorded_from_the_operator_command_replays_in_place_of_the_camera() {
+fn the_operator_command_records_a_throw_replays_it_in_place_of_the_camera_restarts_and_swaps() {
     let domain = unique_domain("operate");
     let scratch = Scratch::new(&domain);
     let address = format!("127.0.0.1:{}", free_udp_port());
@@ -294,9 +295,30 @@ fn a_throw_recorded_from_the_operator_command_replays_in_place_of_the_camera() {
                 .any(|k| !recorded.contains_key(k) && !live.0.contains_key(k))
         },
     );
-    assert!(
-        supervisor.saw("ended (exit code 0)"),
-        "the replay ended cleanly"
+    let replay_ended = format!("the replay of {} ended (exit code 0)", path(&recording_dir));
+    assert!(supervisor.saw(&replay_ended), "the replay ended cleanly");
+
+    // Restart and swap from the same command.
+    let detector_pid = supervisor.status()["detector"].pid;
+    let answer = supervisor
+        .ctl(&["restart", "detector"])
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert!(answer.contains("detector restarted"), "{answer}");
+    let detector = supervisor.status()["detector"].clone();
+    assert!(detector.running_pid().is_some() && detector.pid != detector_pid);
+    let estimator_pid = supervisor.status()["estimator"].pid;
+    let answer = supervisor
+        .ctl(&["swap", "estimator", "--impl", "linear"])
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert!(answer.contains("with --impl linear"), "{answer}");
+    let estimator = supervisor.status()["estimator"].clone();
+    assert!(estimator.running_pid().is_some() && estimator.pid != estimator_pid);
+    let mut later = Detections::default();
+    collect_until(
+        &detections,
+        &mut later,
+        "the restarted detector detects",
+        |d| !d.0.is_empty(),
     );
 
     let (succeeded, log) = supervisor.stop();
