@@ -1,7 +1,7 @@
 //! The operator command on the running cell: the whole simulated cell runs under its
 //! supervisor; `monocatch ctl record start` records a throw's frames and detections,
 //! `monocatch ctl replay grabber` replaces the camera with that recording, and the live detector
-//! finds the ball in the replayed frames where the recorded detector found it. When the replay
+//! finds in the replayed frames the circles the recorded detector found. When the replay
 //! ends the supervisor starts the camera again. Requests a recording cannot serve are refused
 //! by name, and the running cell is untouched. Then `restart` and `swap` replace the detector
 //! and the estimator.
@@ -244,28 +244,35 @@ fn the_operator_command_records_a_throw_replays_it_in_place_of_the_camera_restar
         "every recorded frame is searched again",
         |d| recorded.keys().all(|k| d.0.contains_key(k)),
     );
-    let mut agreeing = 0;
-    for frame in &recorded_with_ball {
-        let (Some(now), Some(then)) = (replayed.0[frame].best(), recorded[frame].best()) else {
+    // A frame searched in the region it was recorded with gives the same circles: the detector
+    // is a function of the frame and its search. Its tracking window carries over from the live
+    // frames before the replay, so the first replayed frames may be searched otherwise.
+    let mut same_search = 0;
+    for (frame, then) in &recorded {
+        let now = &replayed.0[frame];
+        if (now.search_kind, now.search_region) != (then.search_kind, then.search_region) {
             continue;
-        };
-        let offset_px =
-            (now.centre_x_px - then.centre_x_px).hypot(now.centre_y_px - then.centre_y_px);
-        assert!(
-            offset_px < 0.5,
-            "frame {frame:?}: the ball at ({:.2}, {:.2}) px, recorded at ({:.2}, {:.2}) px",
-            now.centre_x_px,
-            now.centre_y_px,
-            then.centre_x_px,
-            then.centre_y_px
-        );
-        agreeing += 1;
+        }
+        assert_eq!(now.circles(), then.circles(), "frame {frame:?}");
+        same_search += 1;
     }
-    // The detector's tracking windows carry over from the live frames before the replay, so
-    // the first replayed frames may be searched otherwise than they were recorded.
     assert!(
-        agreeing + 3 >= recorded_with_ball.len(),
-        "the ball was found again in {agreeing} of {} frames",
+        same_search + 3 >= recorded.len(),
+        "{same_search} of {} frames were searched as recorded",
+        recorded.len()
+    );
+    let found_again = recorded_with_ball
+        .iter()
+        .filter(|frame| replayed.0[*frame].best().is_some())
+        .count();
+    assert!(
+        found_again + 3 >= recorded_with_ball.len(),
+        "the ball was found again in {found_again} of {} frames",
+        recorded_with_ball.len()
+    );
+    eprintln!(
+        "{same_search} of {} frames searched as recorded; the ball found again in {found_again} of {}",
+        recorded.len(),
         recorded_with_ball.len()
     );
 
