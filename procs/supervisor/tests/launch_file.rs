@@ -123,7 +123,11 @@ fn the_cell_launch_file_runs_the_whole_simulated_cell_with_the_controller_stoppe
             "--controller",
             "127.0.0.1:11000",
             "--c4g-policy",
-            "tolerate:5"
+            "tolerate:5",
+            "--class",
+            "flying",
+            "--initial-joints",
+            "0,0.8207,-0.4717,0,-0.5605,0,0"
         ]
     );
     assert_eq!(process("grabber").args, ["--source", "sim"]);
