@@ -199,6 +199,19 @@ fn the_operator_command_records_a_throw_replays_it_in_place_of_the_camera_restar
         &supervisor,
         &[
             "replay",
+            "grabber",
+            path(&recording_dir),
+            "--services",
+            "frames",
+            "--throw",
+            "99",
+        ],
+    );
+    assert!(error.contains("--throw 99"), "{error}");
+    let error = refused(
+        &supervisor,
+        &[
+            "replay",
             "camera",
             path(&recording_dir),
             "--services",

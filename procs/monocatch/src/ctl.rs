@@ -1,4 +1,5 @@
-//! `monocatch ctl …`: talk to the running supervisor of a cell through its control socket.
+//! `monocatch ctl …`: talk to the running supervisor of a cell through its control socket; a
+//! recording is checked here before its replay is asked for, as the supervisor reads none.
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;

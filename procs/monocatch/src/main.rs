@@ -23,7 +23,7 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
-    /// Talk to the running supervisor: status, restart, swap, stop.
+    /// Talk to the running supervisor: status, restart, swap, record, replay, stop.
     Ctl(ctl::CtlArgs),
     /// Render frames of the simulated cell with known ball truth (PNG files and truth.jsonl).
     Dataset(dataset::DatasetArgs),
