@@ -572,6 +572,7 @@ mod tests {
                     "world",
                     vec![
                         ("--controller", "127.0.0.1:9".to_owned()),
+                        ("--class", "rolling".to_owned()),
                         ("--throws", "3".to_owned()),
                     ],
                 ),
@@ -600,6 +601,10 @@ mod tests {
                 "127.0.0.1:9",
                 "--c4g-policy",
                 "tolerate:5",
+                "--class",
+                "rolling",
+                "--initial-joints",
+                "0,0.8207,-0.4717,0,-0.5605,0,0",
                 "--throws",
                 "3"
             ]
