@@ -87,13 +87,6 @@ fn recorded_detections(recording: &Recording) -> BTreeMap<FrameKey, Detection> {
     detections
 }
 
-fn refused(supervisor: &Supervisor, args: &[&str]) -> String {
-    match supervisor.ctl(args) {
-        Ok(output) => panic!("ctl {args:?} was accepted: {output}"),
-        Err(error) => error,
-    }
-}
-
 fn path(dir: &Path) -> &str {
     dir.to_str().expect("a UTF-8 path")
 }
@@ -173,63 +166,44 @@ fn the_operator_command_records_a_throw_replays_it_in_place_of_the_camera_restar
     );
 
     // What the recording cannot serve is refused, naming the problem; the cell runs on.
-    let error = refused(
-        &supervisor,
-        &[
-            "record",
-            "start",
-            path(&recording_dir),
-            "--services",
-            "frames",
-        ],
-    );
-    assert!(error.contains("is not empty"), "{error}");
-    let error = refused(
-        &supervisor,
-        &[
-            "replay",
-            "grabber",
-            path(&recording_dir),
-            "--services",
-            "truth",
-        ],
-    );
-    assert!(error.contains("holds no truth"), "{error}");
-    let error = refused(
-        &supervisor,
-        &[
-            "replay",
-            "grabber",
-            path(&recording_dir),
-            "--services",
-            "frames",
-            "--throw",
-            "99",
-        ],
-    );
-    assert!(error.contains("--throw 99"), "{error}");
-    let error = refused(
-        &supervisor,
-        &[
-            "replay",
-            "camera",
-            path(&recording_dir),
-            "--services",
-            "frames",
-        ],
-    );
-    assert!(error.contains("no process is named \"camera\""), "{error}");
-    let error = refused(
-        &supervisor,
-        &[
-            "replay",
-            "grabber",
-            path(&scratch.0.join("none")),
-            "--services",
-            "frames",
-        ],
-    );
-    assert!(error.contains("none"), "{error}");
+    let recording = path(&recording_dir);
+    let missing = scratch.0.join("none");
+    for (args, needle) in [
+        (
+            &["record", "start", recording, "--services", "frames"][..],
+            "is not empty",
+        ),
+        (
+            &["replay", "grabber", recording, "--services", "truth"],
+            "holds no truth",
+        ),
+        (
+            &[
+                "replay",
+                "grabber",
+                recording,
+                "--services",
+                "frames",
+                "--throw",
+                "99",
+            ],
+            "--throw 99",
+        ),
+        (
+            &["replay", "camera", recording, "--services", "frames"],
+            "no process is named \"camera\"",
+        ),
+        (
+            &["replay", "grabber", path(&missing), "--services", "frames"],
+            "none",
+        ),
+    ] {
+        let error = match supervisor.ctl(args) {
+            Ok(output) => panic!("ctl {args:?} was accepted: {output}"),
+            Err(error) => error,
+        };
+        assert!(error.contains(needle), "ctl {args:?}: {error}");
+    }
     let status = supervisor.status();
     assert_eq!(status["grabber"].pid, Some(grabber_pid), "{status:?}");
     assert_eq!(status["grabber"].state, "running");

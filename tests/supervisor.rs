@@ -3,16 +3,12 @@
 //! supervisor killed with SIGKILL takes its children with it; a bad launch file starts nothing.
 
 use std::path::PathBuf;
-use std::process::{Child, Command, Stdio};
-use std::sync::mpsc::Receiver;
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use nix::sys::signal::{Signal, kill};
-use nix::unistd::Pid;
+use nix::sys::signal::Signal;
 
-use monocatch_e2e::{
-    TIMEOUT, binary as workspace_binary, forward_lines, unique_domain, wait_for_exit,
-};
+use monocatch_e2e::{Supervisor, TIMEOUT, binary as workspace_binary, signal, unique_domain};
 
 /// A launch file in a directory of its own; removed when dropped.
 struct LaunchFile {
@@ -53,73 +49,24 @@ impl Drop for LaunchFile {
     }
 }
 
-/// The running supervisor, its stderr (its log and its children's) read line by line; killed
-/// when dropped.
-struct Running {
-    child: Child,
-    log: Receiver<String>,
-    seen: Vec<String>,
+/// The supervisor of `launch`, with a control socket beside the file.
+fn start(launch: &LaunchFile, domain: &str) -> Supervisor {
+    Supervisor::start(&launch.path, domain, launch.dir.join("ctl.sock"))
 }
 
-impl Running {
-    fn start(launch: &LaunchFile, domain: &str) -> Self {
-        let mut child = Command::new(workspace_binary("monocatch-supervisor"))
-            .arg(&launch.path)
-            .args(["--domain", domain])
-            .stdin(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("start the supervisor");
-        let log = forward_lines(child.stderr.take().expect("piped"), true);
-        Self {
-            child,
-            log,
-            seen: Vec::new(),
+/// Waits until the supervisor has exactly one child and returns its pid.
+fn only_child(supervisor: &mut Supervisor) -> u32 {
+    let deadline = Instant::now() + TIMEOUT;
+    loop {
+        if let [pid] = children_of(supervisor.pid()).as_slice() {
+            return *pid;
         }
-    }
-
-    fn pid(&self) -> u32 {
-        self.child.id()
-    }
-
-    /// Waits until the supervisor has exactly one child and returns its pid.
-    fn only_child(&mut self) -> u32 {
-        let deadline = Instant::now() + TIMEOUT;
-        loop {
-            self.drain_log();
-            if let [pid] = children_of(self.pid()).as_slice() {
-                return *pid;
-            }
-            assert!(
-                Instant::now() < deadline,
-                "no single child: {:?}",
-                self.seen
-            );
-            std::thread::sleep(Duration::from_millis(50));
-        }
-    }
-
-    /// Waits for the supervisor to exit; returns whether it succeeded and its whole log.
-    fn wait(mut self) -> (bool, Vec<String>) {
-        let status = wait_for_exit(&mut self.child, "the supervisor");
-        // The log ends when the supervisor and every child holding its stderr are gone.
-        while let Ok(line) = self.log.recv_timeout(TIMEOUT) {
-            self.seen.push(line);
-        }
-        (status.success(), std::mem::take(&mut self.seen))
-    }
-
-    fn drain_log(&mut self) {
-        self.seen.extend(self.log.try_iter());
-    }
-}
-
-impl Drop for Running {
-    fn drop(&mut self) {
-        if let Ok(None) = self.child.try_wait() {
-            let _ = self.child.kill();
-            let _ = self.child.wait();
-        }
+        assert!(
+            Instant::now() < deadline,
+            "no single child: {:?}",
+            supervisor.log()
+        );
+        std::thread::sleep(Duration::from_millis(50));
     }
 }
 
@@ -198,23 +145,19 @@ fn frames_flow(domain: &str, count: u64) {
     );
 }
 
-fn signal(pid: u32, signal: Signal) {
-    kill(Pid::from_raw(pid as i32), signal).expect("send a signal");
-}
-
 #[test]
 fn a_killed_grabber_is_restarted_and_sigterm_stops_it_cleanly() {
     let domain = unique_domain("supervisor-restart");
     let launch = LaunchFile::grabber("restart");
-    let mut supervisor = Running::start(&launch, &domain);
+    let mut supervisor = start(&launch, &domain);
 
-    let first = supervisor.only_child();
+    let first = only_child(&mut supervisor);
     frames_flow(&domain, 20);
 
     signal(first, Signal::SIGKILL);
     let deadline = Instant::now() + TIMEOUT;
     let second = loop {
-        let pid = supervisor.only_child();
+        let pid = only_child(&mut supervisor);
         if pid != first {
             break pid;
         }
@@ -223,8 +166,7 @@ fn a_killed_grabber_is_restarted_and_sigterm_stops_it_cleanly() {
     };
     frames_flow(&domain, 20);
 
-    signal(supervisor.pid(), Signal::SIGTERM);
-    let (succeeded, log) = supervisor.wait();
+    let (succeeded, log) = supervisor.stop();
     assert!(succeeded, "the supervisor failed: {log:#?}");
     assert!(is_dead(first) && is_dead(second));
     let restarted = log
@@ -240,8 +182,8 @@ fn a_killed_grabber_is_restarted_and_sigterm_stops_it_cleanly() {
 fn children_die_with_a_supervisor_killed_by_sigkill() {
     let domain = unique_domain("supervisor-death");
     let launch = LaunchFile::grabber("death");
-    let mut supervisor = Running::start(&launch, &domain);
-    let grabber = supervisor.only_child();
+    let mut supervisor = start(&launch, &domain);
+    let grabber = only_child(&mut supervisor);
     signal(supervisor.pid(), Signal::SIGKILL);
     let _ = supervisor.wait();
     wait_dead(grabber);
@@ -253,7 +195,7 @@ fn a_launch_file_with_an_unknown_key_starts_nothing_and_names_the_key() {
         "unknown-key",
         "[[process]]\nname = \"a\"\nbinary = \"/bin/sleep\"\nargs = [\"60\"]\nrestart_policy = \"never\"\n",
     );
-    let supervisor = Running::start(&launch, &unique_domain("supervisor-bad"));
+    let supervisor = start(&launch, &unique_domain("supervisor-bad"));
     let pid = supervisor.pid();
     let (succeeded, log) = supervisor.wait();
     assert!(!succeeded);

@@ -449,14 +449,29 @@ impl Supervisor {
     }
 
     pub fn saw(&mut self, needle: &str) -> bool {
+        self.log().iter().any(|line| line.contains(needle))
+    }
+
+    /// The supervisor's pid.
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
+    /// Its log so far.
+    pub fn log(&mut self) -> &[String] {
         self.seen.extend(self.log.try_iter());
-        self.seen.iter().any(|line| line.contains(needle))
+        &self.seen
     }
 
     /// SIGTERM: every process stops in stop order; returns whether the supervisor succeeded and
     /// its whole log.
-    pub fn stop(mut self) -> (bool, Vec<String>) {
+    pub fn stop(self) -> (bool, Vec<String>) {
         signal(self.child.id(), Signal::SIGTERM);
+        self.wait()
+    }
+
+    /// Waits for the supervisor to end; returns whether it succeeded and its whole log.
+    pub fn wait(mut self) -> (bool, Vec<String>) {
         let status = wait_for_exit(&mut self.child, "the supervisor");
         // The log ends when the supervisor and every child holding its stderr are gone.
         while let Ok(line) = self.log.recv_timeout(TIMEOUT) {
