@@ -60,6 +60,8 @@ const JOIN_WINDOW: Duration = Duration::from_secs(2);
 const POLL: Duration = Duration::from_millis(1);
 /// Heartbeat period.
 const HEARTBEAT_PERIOD: Duration = Duration::from_millis(100);
+/// At most one line per this long for refused detections (ns).
+const REFUSAL_LOG_NANOS: u64 = 1_000_000_000;
 
 fn load_config(path: &Path) -> anyhow::Result<ProcessConfig> {
     let text =
@@ -73,6 +75,11 @@ struct Outputs {
     estimates: Publisher<BallEstimate>,
     published: u64,
     refused: u64,
+    /// When a refused detection was last logged, and how many were refused since without a
+    /// line: a stream of unusable detections (a replay of old frames, robot states that
+    /// stopped) would otherwise log at the camera's rate.
+    refusal_logged_nanos: Option<u64>,
+    refusals_unlogged: u64,
     /// Processing time of the newest estimate, for the heartbeat.
     last_processing_nanos: u64,
 }
@@ -85,7 +92,19 @@ impl Outputs {
             Ok(output) => output,
             Err(error) => {
                 self.refused += 1;
-                tracing::warn!("detection not used: {error}");
+                if self
+                    .refusal_logged_nanos
+                    .is_none_or(|logged| received_nanos.saturating_sub(logged) >= REFUSAL_LOG_NANOS)
+                {
+                    let unlogged = std::mem::take(&mut self.refusals_unlogged);
+                    tracing::warn!(
+                        unlogged_since_last = unlogged,
+                        "detection not used: {error}"
+                    );
+                    self.refusal_logged_nanos = Some(received_nanos);
+                } else {
+                    self.refusals_unlogged += 1;
+                }
                 return Ok(());
             }
         };
@@ -172,6 +191,8 @@ fn main() -> anyhow::Result<()> {
         estimates: bus.publisher(&ESTIMATES)?,
         published: 0,
         refused: 0,
+        refusal_logged_nanos: None,
+        refusals_unlogged: 0,
         last_processing_nanos: 0,
     };
     let heartbeats = bus.publisher(&HEARTBEATS)?;

@@ -1,7 +1,8 @@
 //! The `monocatch-estimator` process on a bus domain of its own: it turns the robot states and
 //! detections of a synthetic throw into estimates that converge on the true catch point, and a
 //! second estimator started in the middle of the throw takes it over from the measurement
-//! history, publishing an estimate rebuilt from more measurements than it has seen itself.
+//! history, publishing an estimate rebuilt from more measurements than it has seen itself. A
+//! stream of detections it cannot use is counted, and logged about once a second.
 
 mod common;
 
@@ -30,12 +31,18 @@ struct Estimator(Child);
 impl Estimator {
     /// Starts the estimator in `domain` with `args` and waits until it has subscribed.
     fn start(domain: &str, args: &[&str]) -> Self {
+        Self::start_logging_to(domain, args, Stdio::inherit())
+    }
+
+    /// Like [`start`](Self::start), its log (plain lines) going to `stderr`.
+    fn start_logging_to(domain: &str, args: &[&str], stderr: Stdio) -> Self {
         let mut child = Command::new(env!("CARGO_BIN_EXE_monocatch-estimator"))
             .args(args)
             .env("MONOCATCH_DOMAIN", domain)
+            .env("NO_COLOR", "1")
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
+            .stderr(stderr)
             .spawn()
             .expect("start the estimator");
         let stdout = child.stdout.take().expect("stdout is piped");
@@ -250,4 +257,67 @@ fn estimates_converge_on_the_catch_point_and_a_replacement_takes_over_mid_throw(
         "the first estimate of the replacement was rebuilt from the history"
     );
     assert!(catch_error_m(ekf[ekf.len() - 1]) <= 0.02);
+}
+
+#[test]
+fn a_stream_of_unusable_detections_is_logged_about_once_a_second_and_counted() {
+    let domain = format!("mct-estimator-refusals-{}", std::process::id());
+    let mut estimator = Estimator::start_logging_to(&domain, &["--impl", "paper"], Stdio::piped());
+    let bus = Bus::open(&domain, "estimator-test").expect("open the bus");
+    let detections = bus.publisher(&DETECTIONS).expect("detection publisher");
+    // Detections of a ball, but no robot state ever: the estimator has no camera pose for any.
+    let sent = 250;
+    let started = Instant::now();
+    let origin_nanos = monotonic_nanos();
+    for k in 0..sent {
+        let stamp_nanos = origin_nanos + k * FRAME_NANOS;
+        let mut detection = Detection {
+            frame_sequence: k,
+            exposure_start_nanos: stamp_nanos,
+            exposure_end_nanos: stamp_nanos + 1_000_000,
+            circle_count: 1,
+            ..Detection::default()
+        };
+        detection.circles[0] = Circle {
+            centre_x_px: 256.0,
+            centre_y_px: 184.0,
+            radius_px: 10.0,
+            affinity: 0.9,
+        };
+        detections.publish(&detection).expect("publish a detection");
+        std::thread::sleep(Duration::from_millis(4));
+    }
+    // Time for the last ones to be taken, then an orderly stop, which logs the count.
+    std::thread::sleep(Duration::from_millis(500));
+    let streamed_secs = started.elapsed().as_secs_f64();
+    let pid = nix::unistd::Pid::from_raw(estimator.0.id() as i32);
+    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM).expect("SIGTERM");
+    let stderr = estimator.0.stderr.take().expect("stderr is piped");
+    let lines: Vec<String> = BufReader::new(stderr)
+        .lines()
+        .map(|line| line.expect("a log line"))
+        .collect();
+    let refusal_lines = lines
+        .iter()
+        .filter(|l| l.contains("detection not used"))
+        .count();
+    assert!(
+        refusal_lines >= 1 && refusal_lines as f64 <= streamed_secs + 1.0,
+        "{refusal_lines} refusal lines in {streamed_secs:.1} s:\n{}",
+        lines.join("\n")
+    );
+    let stopped = lines
+        .iter()
+        .find(|l| l.contains("stopped"))
+        .unwrap_or_else(|| panic!("no stop line:\n{}", lines.join("\n")));
+    // Every detection taken was refused, and counted, logged or not.
+    let refused: u64 = stopped
+        .split_whitespace()
+        .find_map(|word| word.strip_prefix("refused="))
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no refused count in {stopped:?}"));
+    assert!(
+        refused > sent / 2 && refused <= sent,
+        "{refused} of {sent} refused: {stopped}"
+    );
 }
