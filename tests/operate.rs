@@ -197,6 +197,16 @@ fn the_operator_command_records_a_throw_replays_it_in_place_of_the_camera_restar
             &["replay", "grabber", path(&missing), "--services", "frames"],
             "none",
         ),
+        (
+            &["record", "start", path(&launch), "--services", "frames"],
+            "is not a directory",
+        ),
+        // Accepted by the supervisor; the recorder cannot create it and ends before it is
+        // ready, which fails the request and is not retried.
+        (
+            &["record", "start", "/proc/monocatch", "--services", "frames"],
+            "before it was ready",
+        ),
     ] {
         let error = match supervisor.ctl(args) {
             Ok(output) => panic!("ctl {args:?} was accepted: {output}"),
@@ -205,8 +215,10 @@ fn the_operator_command_records_a_throw_replays_it_in_place_of_the_camera_restar
         assert!(error.contains(needle), "ctl {args:?}: {error}");
     }
     let status = supervisor.status();
+    assert_eq!(status["recorder"].state, "down", "{status:?}");
     assert_eq!(status["grabber"].pid, Some(grabber_pid), "{status:?}");
     assert_eq!(status["grabber"].state, "running");
+    let restarts_before = status["grabber"].restarts;
 
     // The replay takes the camera's place: the live detector searches exactly the frames the
     // recorded one did.
@@ -278,7 +290,8 @@ fn the_operator_command_records_a_throw_replays_it_in_place_of_the_camera_restar
         );
         std::thread::sleep(Duration::from_millis(100));
     };
-    assert_eq!(restarted.restarts, 1, "{restarted:?}");
+    // Started once more, for the replay's end.
+    assert_eq!(restarted.restarts, restarts_before + 1, "{restarted:?}");
     let mut after = Detections::default();
     collect_until(
         &detections,

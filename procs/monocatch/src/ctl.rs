@@ -229,9 +229,15 @@ fn check_replay(
             );
         }
     }
-    if as_searched && !(services.contains(&ServiceId::Frames) && holds(ServiceId::Detections)) {
+    if as_searched
+        && !(services.contains(&ServiceId::Frames)
+            && !services.contains(&ServiceId::Detections)
+            && holds(ServiceId::Detections))
+    {
         bail!(
-            "--as-searched replays frames paced by the recorded detections: --services must              include frames, and the recording must hold detections"
+            "--as-searched replays frames paced by the live detector's detections of them: \
+             --services must include frames and not detections, and the recording must hold \
+             detections"
         );
     }
     if let Some(throw) = throw {

@@ -225,7 +225,12 @@ impl Supervisor {
             let slot = &mut self.slots[index];
             let mut abandoned: Vec<(Ticket, &str)> = Vec::new();
             if let Some((ticket, _)) = slot.ready_ticket.take() {
-                abandoned.push((ticket, "restart"));
+                let what = if index < self.launch_slots {
+                    "restart"
+                } else {
+                    "record start"
+                };
+                abandoned.push((ticket, what));
             }
             let mut replacement = None;
             match &mut slot.state {
@@ -368,7 +373,10 @@ impl Supervisor {
                     format!("{head}, but pid {pid} {how} before it was ready"),
                 );
             }
-            if stopping {
+            // A recorder that ends before it records (its directory unusable, say) failed the
+            // operator's request, which was answered above: it is not retried.
+            let unstarted_recorder = index >= self.launch_slots && !instance.ready;
+            if stopping || unstarted_recorder {
                 tracing::info!(process = %name, pid, "stopped: {how}");
                 self.slots[index].state = State::Down { exit: Some(exit) };
                 continue;

@@ -67,12 +67,16 @@ const DETECTION_WAIT_NANOS: u64 = 10_000_000_000;
 /// How long one wait for it lasts before the stop flag and the deadline are checked again.
 const DETECTION_POLL: std::time::Duration = std::time::Duration::from_millis(100);
 
+/// A frame as its detection names it: sequence number and exposure end (a restarted camera
+/// counts from 0 again).
+type FrameKey = (u64, u64);
+
 /// `--as-searched`: the frames the recording's detector searched, and the detection awaited.
 struct AsSearched {
-    searched: BTreeSet<u64>,
+    searched: BTreeSet<FrameKey>,
     detections: Subscriber<Detection>,
     /// The frame published last, whose detection is awaited before the next is published.
-    awaited: Option<u64>,
+    awaited: Option<FrameKey>,
     /// Frames left out because the recording's detector did not search them.
     left_out: u64,
 }
@@ -87,7 +91,7 @@ impl AsSearched {
             if record.service == ServiceId::Detections {
                 let detection: Detection =
                     decode_message(record.payload).context("a detections record")?;
-                searched.insert(detection.frame_sequence);
+                searched.insert((detection.frame_sequence, detection.exposure_end_nanos));
             }
         }
         anyhow::ensure!(
@@ -110,15 +114,18 @@ impl AsSearched {
         };
         let deadline = monotonic_nanos().saturating_add(DETECTION_WAIT_NANOS);
         while !stop.load(Ordering::Relaxed) {
+            // Only the detection of that very frame: the bus may still hold a live detector's
+            // detections of other frames with any sequence number.
             if let Some(detection) = self.detections.wait(DETECTION_POLL)?
-                && detection.frame_sequence >= frame
+                && (detection.frame_sequence, detection.exposure_end_nanos) == frame
             {
                 return Ok(());
             }
             anyhow::ensure!(
                 monotonic_nanos() < deadline,
-                "--as-searched: no detection of frame {frame} in domain {domain} within {} s \
+                "--as-searched: no detection of frame {} in domain {domain} within {} s \
                  (is a monocatch-detector running there?)",
+                frame.0,
                 DETECTION_WAIT_NANOS / 1_000_000_000
             );
         }
@@ -320,12 +327,13 @@ fn main() -> anyhow::Result<()> {
             && record.service == ServiceId::Frames
         {
             let (header, _) = decode_frame(record.payload).context("a frame record")?;
-            if !pacing.searched.contains(&header.sequence) {
+            let frame = (header.sequence, header.exposure_end_nanos);
+            if !pacing.searched.contains(&frame) {
                 pacing.left_out += 1;
                 continue;
             }
             pacing.wait(&args.domain, &stop)?;
-            pacing.awaited = Some(header.sequence);
+            pacing.awaited = Some(frame);
         }
         if let Some(sink) = sinks.get(&(record.service as u16)) {
             sink.publish(&record)?;

@@ -28,14 +28,17 @@ pub enum RestartError {
         /// The process.
         name: String,
     },
-    /// Another restart or a swap of the process is under way.
+    /// Another restart, a swap or a replacement by a replay of the process is under way.
     #[error("{name} is being {what} already; wait until that is done")]
     Busy {
         /// The process.
         name: String,
-        /// "restarted" or "swapped".
+        /// "restarted", "swapped" or "replaced".
         what: &'static str,
     },
+    /// The recorder is down: its recording is finished, and a restart would continue it.
+    #[error("no recording is under way; `record start` begins one")]
+    NotRecording,
 }
 
 /// A `swap` request was refused; nothing was changed.
@@ -72,6 +75,9 @@ pub enum SwapError {
         /// The process.
         name: String,
     },
+    /// The recorder has no implementations.
+    #[error("the recorder is not swapped; `record stop` and `record start` replace it")]
+    Recorder,
     /// The replacement could not be started.
     #[error("cannot start the replacement: {0}")]
     Spawn(#[from] SpawnError),
@@ -133,6 +139,9 @@ impl Supervisor {
                 name: name.to_owned(),
                 known: self.names(),
             })?;
+        if index >= self.launch_slots && matches!(self.slots[index].state, State::Down { .. }) {
+            return Err(RestartError::NotRecording);
+        }
         let slot = &mut self.slots[index];
         if slot.ready_ticket.is_some() {
             return Err(RestartError::Busy {
@@ -163,10 +172,16 @@ impl Supervisor {
                 })
             }
             state @ State::Stopping { .. } => {
+                let what = match &state {
+                    State::Stopping {
+                        then: AfterStop::Replay(_),
+                    } => "replaced",
+                    _ => "restarted",
+                };
                 slot.state = state;
                 Err(RestartError::Busy {
                     name: name.to_owned(),
-                    what: "restarted",
+                    what,
                 })
             }
             State::Replaying { replay, .. } => {
@@ -218,6 +233,9 @@ impl Supervisor {
                 name: name.to_owned(),
                 known: self.names(),
             })?;
+        if index >= self.launch_slots {
+            return Err(SwapError::Recorder);
+        }
         let state = self.state_name(index);
         let slot = &mut self.slots[index];
         let State::Running { instance, swap } = &mut slot.state else {

@@ -52,9 +52,15 @@ pub enum RecordError {
         /// The recorder's state.
         state: String,
     },
+    /// The path exists and is not a directory.
+    #[error("{0} is not a directory")]
+    NotADirectory(PathBuf),
     /// `record stop` without a recording.
     #[error("no recording is under way")]
     NotRecording,
+    /// The recorder is being stopped or started again already.
+    #[error("the recorder is {0}; try again once that is done")]
+    Busy(String),
 }
 
 /// A `replay` request was refused; nothing was changed.
@@ -144,6 +150,9 @@ impl Supervisor {
         if !out.is_absolute() {
             return Err(RecordError::NotAbsolute(out.to_owned()));
         }
+        if out.exists() && !out.is_dir() {
+            return Err(RecordError::NotADirectory(out.to_owned()));
+        }
         if !append && std::fs::read_dir(out).is_ok_and(|mut entries| entries.next().is_some()) {
             return Err(RecordError::NotEmpty(out.to_owned()));
         }
@@ -189,7 +198,8 @@ impl Supervisor {
             settle_nanos: 0,
             heartbeat_timeout_nanos: RECORDER_HEARTBEAT_TIMEOUT_NANOS,
             ready_timeout_nanos: RECORDER_HEARTBEAT_TIMEOUT_NANOS,
-            stop_grace_nanos: 10_000_000_000,
+            // Finishing hundreds of megabytes of frames may take a while on a busy disk.
+            stop_grace_nanos: 30_000_000_000,
             env: Default::default(),
         };
         let slot = Slot {
@@ -259,7 +269,7 @@ impl Supervisor {
             }
             other => {
                 slot.state = other;
-                Err(RecordError::Recording { out, state })
+                Err(RecordError::Busy(state))
             }
         }
     }
@@ -300,7 +310,10 @@ impl Supervisor {
             .position(|slot| slot.spec.name == name)
             .ok_or_else(|| ReplayError::UnknownProcess {
                 name: name.to_owned(),
-                known: self.names(),
+                known: self.slots[..self.launch_slots]
+                    .iter()
+                    .map(|slot| slot.spec.name.clone())
+                    .collect(),
             })?;
         if !recording.is_absolute() {
             return Err(ReplayError::NotAbsolute(recording.to_owned()));
