@@ -656,6 +656,12 @@ impl Supervisor {
     }
 }
 
+/// Whether an operator's value (an implementation, a service list) can be passed on as one
+/// argument: not empty, not an option, no white space.
+fn is_one_argument(value: &str) -> bool {
+    !value.is_empty() && !value.starts_with('-') && !value.chars().any(char::is_whitespace)
+}
+
 /// The exit of `child`, if it has ended; never blocks.
 fn try_reap(process: &str, child: &mut Child) -> Option<Exit> {
     match child.try_wait() {

@@ -6,7 +6,7 @@ use crate::instance::Instance;
 use crate::launch::ProcessSpec;
 use crate::spawn::{SpawnError, spawn};
 
-use super::{AfterStop, State, Supervisor, Swap};
+use super::{AfterStop, State, Supervisor, Swap, is_one_argument};
 
 /// A `restart` request was refused; nothing was changed.
 #[derive(Debug, thiserror::Error)]
@@ -219,10 +219,7 @@ impl Supervisor {
         if self.stop_cursor.is_some() {
             return Err(SwapError::Stopping);
         }
-        if implementation.is_empty()
-            || implementation.starts_with('-')
-            || implementation.chars().any(char::is_whitespace)
-        {
+        if !is_one_argument(implementation) {
             return Err(SwapError::InvalidImplementation {
                 implementation: implementation.to_owned(),
             });

@@ -9,7 +9,7 @@ use crate::launch::{ProcessSpec, Readiness, check_executable};
 use crate::policy::{Backoff, Exit, RestartConfig, RestartPolicy};
 use crate::spawn::spawn;
 
-use super::{AfterStop, ReplayPlan, Slot, State, Supervisor};
+use super::{AfterStop, ReplayPlan, Slot, State, Supervisor, is_one_argument};
 
 /// The recorder's name in `status` and in the log.
 pub const RECORDER: &str = "recorder";
@@ -107,11 +107,6 @@ pub enum ReplayError {
     },
 }
 
-/// Whether `services` can be passed on as one `--services` argument.
-fn is_service_list(services: &str) -> bool {
-    !services.is_empty() && !services.starts_with('-') && !services.chars().any(char::is_whitespace)
-}
-
 fn path_arg(path: &Path) -> String {
     path.to_string_lossy().into_owned()
 }
@@ -138,7 +133,7 @@ impl Supervisor {
         {
             return Err(RecordError::NameTaken);
         }
-        let recorder = self.slots.iter().position(|s| s.spec.name == RECORDER);
+        let recorder = self.recorder_index();
         if let Some(index) = recorder
             && !matches!(self.slots[index].state, State::Down { .. })
         {
@@ -156,7 +151,7 @@ impl Supervisor {
         if !append && std::fs::read_dir(out).is_ok_and(|mut entries| entries.next().is_some()) {
             return Err(RecordError::NotEmpty(out.to_owned()));
         }
-        if !is_service_list(services) {
+        if !is_one_argument(services) {
             return Err(RecordError::InvalidServices(services.to_owned()));
         }
         let binary = self.tools.record.clone();
@@ -228,11 +223,7 @@ impl Supervisor {
         if self.stop_cursor.is_some() {
             return Err(RecordError::Stopping);
         }
-        let Some(index) = self.slots[self.launch_slots..]
-            .iter()
-            .position(|s| s.spec.name == RECORDER)
-            .map(|i| i + self.launch_slots)
-        else {
+        let Some(index) = self.recorder_index() else {
             return Err(RecordError::NotRecording);
         };
         let out = self.recording_out(index);
@@ -272,6 +263,11 @@ impl Supervisor {
                 Err(RecordError::Busy(state))
             }
         }
+    }
+
+    /// The recorder's slot, once one was started: the one slot beyond the launch file's.
+    fn recorder_index(&self) -> Option<usize> {
+        (self.slots.len() > self.launch_slots).then_some(self.launch_slots)
     }
 
     /// The directory the recorder of slot `index` writes to.
@@ -321,7 +317,7 @@ impl Supervisor {
         if !recording.is_dir() {
             return Err(ReplayError::NotADirectory(recording.to_owned()));
         }
-        if !is_service_list(services) {
+        if !is_one_argument(services) {
             return Err(ReplayError::InvalidServices(services.to_owned()));
         }
         let mut args = vec![
