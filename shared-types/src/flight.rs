@@ -184,6 +184,10 @@ pub struct BallState {
     pub last_impact_secs: Option<f64>,
     /// Spin `ω`, world frame (rad/s): the lift's, constant in flight, zero after a bounce.
     pub spin_rad_s: Vector3<f64>,
+    /// This ball's departure from eq. 13 at its next floor impact (m/s, world): added to
+    /// `K_b·v_in + b_b` there, then zero. Zero unless estimated: spin and the floor make each
+    /// ball bounce a little differently from the model, as the measurements after it show.
+    pub bounce_correction_mps: Vector3<f64>,
 }
 
 impl BallState {
@@ -197,6 +201,7 @@ impl BallState {
             bounces: 0,
             last_impact_secs: None,
             spin_rad_s: Vector3::zeros(),
+            bounce_correction_mps: Vector3::zeros(),
         }
     }
 
@@ -205,6 +210,14 @@ impl BallState {
         Self {
             spin_rad_s: spin,
             ..Self::launch(p0, v0)
+        }
+    }
+
+    /// This state with `correction_mps` to come at its next bounce.
+    pub fn with_bounce_correction(self, correction_mps: Vector3<f64>) -> Self {
+        Self {
+            bounce_correction_mps: correction_mps,
+            ..self
         }
     }
 }
@@ -403,7 +416,8 @@ impl BallisticModel {
         let finite = state.time_secs.is_finite()
             && state.position.iter().all(|v| v.is_finite())
             && state.velocity.iter().all(|v| v.is_finite())
-            && state.spin_rad_s.iter().all(|v| v.is_finite());
+            && state.spin_rad_s.iter().all(|v| v.is_finite())
+            && state.bounce_correction_mps.iter().all(|v| v.is_finite());
         if !finite {
             return Err(AdvanceError::NotFiniteState {
                 time_secs: state.time_secs,
@@ -458,7 +472,8 @@ impl BallisticModel {
             let tau = self.locate_impact(state, h);
             let (mut position, velocity_in) = self.rk4(state, tau);
             position.z = self.contact_height_m;
-            let mut velocity = self.bounce(&velocity_in);
+            let mut velocity = self.bounce(&velocity_in) + state.bounce_correction_mps;
+            state.bounce_correction_mps = Vector3::zeros();
             bounces_here += 1;
             state.bounces += 1;
             state.last_impact_secs = Some(state.time_secs + tau);

@@ -190,6 +190,39 @@ fn bounce_applies_k_b_and_b_b_exactly_at_the_located_impact_time() {
 }
 
 #[test]
+fn a_bounce_correction_adds_to_the_first_bounce_only() {
+    let model = BallisticModel::new(&drag_free_config()).unwrap();
+    let g = model.gravity();
+    let gz = -g.z;
+    let correction = Vector3::new(0.3, -0.2, 0.4);
+    // Dropped from rest: each impact comes at the speed the last one left with.
+    let p0 = Point3::new(1.0, 0.0, 1.0);
+    let t_first = (2.0 * (p0.z - model.contact_height_m()) / gz).sqrt();
+    let v_in = Vector3::new(0.0, 0.0, -gz * t_first);
+    let first_out = model.bounce(&v_in) + correction;
+    let t_second = t_first + 2.0 * first_out.z / gz;
+    let second_in = Vector3::new(first_out.x, first_out.y, -first_out.z);
+    let second_out = model.bounce(&second_in);
+
+    let mut state = BallState::launch(p0, Vector3::zeros()).with_bounce_correction(correction);
+    model.advance(&mut state, t_first + 0.01).unwrap();
+    assert_eq!(state.bounces, 1);
+    assert_relative_eq!(
+        state.velocity,
+        drag_free_velocity(&first_out, &g, 0.01),
+        epsilon = 1e-9
+    );
+    assert_eq!(state.bounce_correction_mps, Vector3::zeros());
+    model.advance(&mut state, t_second + 0.01).unwrap();
+    assert_eq!(state.bounces, 2);
+    assert_relative_eq!(
+        state.velocity,
+        drag_free_velocity(&second_out, &g, 0.01),
+        epsilon = 1e-9
+    );
+}
+
+#[test]
 fn a_bounce_slower_than_the_landing_speed_leaves_the_ball_sliding_on_the_floor() {
     let model = BallisticModel::new(&drag_free_config()).unwrap();
     let contact = model.contact_height_m();
