@@ -14,7 +14,7 @@ use estimator::{PaperConfig, PaperEstimator};
 
 fn refine_update(c: &mut Criterion) {
     let mut without_spin = PaperConfig::default();
-    without_spin.refine = estimator::refine::RefineConfig::without_spin();
+    without_spin.refine = estimator::refine::RefineConfig::default().without_spin();
     for (name, config) in [
         ("paper_update", PaperConfig::default()),
         ("paper_update_without_spin", without_spin),

@@ -207,7 +207,7 @@ impl LinearEstimator {
                 &self.measurements,
                 &self.active,
                 &BallState::launch(p0, v0),
-                &RefineConfig::without_spin(),
+                &RefineConfig::six_unknowns(),
             )
             .map(|launch_covariance| EstimateCovariance {
                 launch: launch_covariance,
@@ -230,6 +230,7 @@ impl LinearEstimator {
             p0_in_world: p0,
             v0_in_world: v0,
             spin_in_world_rad_s: nalgebra::Vector3::zeros(),
+            bounce_correction_mps: nalgebra::Vector3::zeros(),
             solution: Solution::Linear,
             motion,
             catch,

@@ -25,7 +25,7 @@ use shared_types::flight::{BallState, BallisticModel, FlightConfig};
 use shared_types::messages::{EstimatorKind, MotionClass};
 
 use crate::catch::{CatchConfig, flight_crossing};
-use crate::covariance::{EstimateCovariance, catch_point_covariance, without_spin};
+use crate::covariance::{EstimateCovariance, catch_point_covariance, of_position_velocity};
 use crate::linear::{LinearConfig, fit_drag_free};
 use crate::measurement::Measurement;
 use crate::paper::{
@@ -195,7 +195,7 @@ impl EkfEstimator {
                 first,
                 &self.accepted[..n],
                 &BallState::launch(p0, v0),
-                &RefineConfig::without_spin(),
+                &RefineConfig::six_unknowns(),
             )
             .ok()?;
             let (p0, v0) = (refined.p0_in_world, refined.v0_in_world);
@@ -397,14 +397,14 @@ impl EkfEstimator {
                 .map(|back| back * filter.covariance * back.transpose())
                 .filter(|c| c.iter().all(|v| v.is_finite()))
                 .map(|p0_v0| EstimateCovariance {
-                    launch: without_spin(&p0_v0),
+                    launch: of_position_velocity(&p0_v0),
                     catch_point_m2: (motion != MotionClass::Rolling
                         && state.position.x > plane_x_m)
                         .then(|| {
                             catch_point_covariance(
                                 &self.model,
                                 &state,
-                                &without_spin(&filter.covariance),
+                                &of_position_velocity(&filter.covariance),
                                 plane_x_m,
                                 catch_config,
                             )
@@ -418,6 +418,7 @@ impl EkfEstimator {
             p0_in_world: p0,
             v0_in_world: v0,
             spin_in_world_rad_s: Vector3::zeros(),
+            bounce_correction_mps: Vector3::zeros(),
             solution: Solution::Filtered,
             motion,
             catch,

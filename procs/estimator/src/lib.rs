@@ -17,7 +17,8 @@
 //! - [`measurement`]: one measurement and its optical ray (eq. 7, 8, 11);
 //! - [`linear`]: the linear start on the drag-free parabola (V-A, eq. 8–9);
 //! - [`refine`]: Levenberg–Marquardt on the reprojection error with drag and bounce (V-B,
-//!   eq. 10–13) and the statistical reliability test (V-C);
+//!   eq. 10–13), beyond the paper with the spin and the throw's own bounce among the unknowns,
+//!   and the statistical reliability test (V-C);
 //! - [`rolling`]: the rolling hypothesis on the floor (V-D);
 //! - [`catch`]: the catch plane, the goal line and the end of refinement;
 //! - [`select`]: the paper's catch point selection along the path with the arm's kinematics

@@ -131,6 +131,9 @@ pub struct Estimate {
     pub v0_in_world: Vector3<f64>,
     /// Ball spin, world frame (rad/s): zero unless the refinement estimates it.
     pub spin_in_world_rad_s: Vector3<f64>,
+    /// The first bounce's departure from the model (m/s, world): zero unless the refinement
+    /// estimates it ([`BallState::bounce_correction_mps`]).
+    pub bounce_correction_mps: Vector3<f64>,
     /// Where `p₀`, `v₀` came from.
     pub solution: Solution,
     /// Flying, bouncing or rolling.
@@ -176,9 +179,10 @@ pub struct Prediction {
 }
 
 impl Estimate {
-    /// The ball at `p₀`, `v₀` with its spin, time `t₀`.
+    /// The ball at `p₀`, `v₀` with its spin and bounce correction, time `t₀`.
     pub fn launch(&self) -> BallState {
         BallState::launch_spinning(self.p0_in_world, self.v0_in_world, self.spin_in_world_rad_s)
+            .with_bounce_correction(self.bounce_correction_mps)
     }
 
     /// The ball at `time_secs` (s since `t₀`): on the rolling path if the ball rolls, otherwise
@@ -467,13 +471,13 @@ impl PaperEstimator {
         } else {
             self.config.reliability.passes.max(1)
         };
-        // The spin joins the unknowns only from a refined estimate on, whose reliability test
-        // has already left the gross outliers out: from the linear start, three more unknowns
-        // fit outliers as readily as lift.
+        // The spin and the bounce correction join the unknowns only from a refined estimate on,
+        // whose reliability test has already left the gross outliers out: from the linear
+        // start, more unknowns fit outliers as readily as lift.
         let refine_config = if solution == Solution::Refined {
             self.config.refine
         } else {
-            RefineConfig::without_spin()
+            RefineConfig::six_unknowns()
         };
         for pass in 0..passes.max(1) {
             used = self.active.iter().filter(|a| **a).count();
@@ -539,7 +543,8 @@ impl PaperEstimator {
             let (catch, bounces) =
                 flight_crossing(&self.model, &start, plane_x_m, &self.config.catch)
                     .unwrap_or((None, 0));
-            let motion = if bounces > 0 {
+            // From a state after the impact the crossing finds no bounce, but the ball has had it.
+            let motion = if bounces > 0 || start.bounces > 0 {
                 MotionClass::Bouncing
             } else {
                 MotionClass::Flying
@@ -577,6 +582,7 @@ impl PaperEstimator {
             p0_in_world: p0,
             v0_in_world: v0,
             spin_in_world_rad_s: launch.spin_rad_s,
+            bounce_correction_mps: launch.bounce_correction_mps,
             solution,
             motion,
             catch,

@@ -15,14 +15,22 @@
 //! thrown ball with backspin feels (decimetres over a throw). The spin along the path lifts
 //! nothing and is not observable, so a weak prior residual `w·ω` keeps the solution (and its
 //! covariance) defined.
+//!
+//! Also beyond the paper, [`RefineConfig::bounce`] adds the throw's own bounce: once enough
+//! measurements follow the predicted impact, three more unknowns `δ` join the solve, added to
+//! eq. 13 at the first impact (`v_out = K_b·v_in + b_b + δ`, [`BallState::bounce_correction_mps`]).
+//! The model's `K_b`, `b_b` are a floor's average; a ball's spin and the spot it lands on
+//! change each bounce by a few tenths of a m/s, a catch point 0.4 s later by decimetres. A prior
+//! residual `w·δ` keeps the correction small until the measurements after the bounce show it.
 
 use std::cell::RefCell;
 
 use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt, TerminationReason};
-use nalgebra::{DMatrix, DVector, Dyn, Owned, Point3, SMatrix, Vector2, Vector3};
+use nalgebra::{DMatrix, DVector, Dyn, Owned, Point3, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
-use shared_types::flight::{AdvanceError, BallState, BallisticModel};
+use shared_types::flight::{AdvanceError, BallState, BallisticModel, FlightPhase};
 
+use crate::covariance::StateCovariance;
 use crate::measurement::Measurement;
 
 /// How hard Levenberg–Marquardt works on one update.
@@ -39,18 +47,68 @@ pub struct RefineConfig {
     pub radius_depth: RadiusDepthConfig,
     /// Beyond the paper: the spin as three more unknowns (module docs).
     pub spin: SpinConfig,
+    /// Beyond the paper: the throw's own bounce as three more unknowns (module docs).
+    pub bounce: BounceConfig,
 }
 
 impl RefineConfig {
-    /// The defaults with the paper's six unknowns: for the estimators whose own model has no
-    /// spin.
-    pub fn without_spin() -> Self {
+    /// The defaults with the paper's six unknowns: for the estimators whose own model has
+    /// neither spin nor a bounce of the throw's own.
+    pub fn six_unknowns() -> Self {
+        Self::default().without_spin().without_bounce()
+    }
+
+    /// This configuration without the spin among the unknowns.
+    pub fn without_spin(self) -> Self {
         Self {
             spin: SpinConfig {
                 enabled: false,
-                ..SpinConfig::default()
+                ..self.spin
             },
-            ..Self::default()
+            ..self
+        }
+    }
+
+    /// This configuration without the bounce correction among the unknowns.
+    pub fn without_bounce(self) -> Self {
+        Self {
+            bounce: BounceConfig {
+                enabled: false,
+                ..self.bounce
+            },
+            ..self
+        }
+    }
+}
+
+/// The throw's own bounce among the unknowns (module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BounceConfig {
+    /// Whether the bounce correction `δ` is estimated once measurements follow the impact.
+    pub enabled: bool,
+    /// Measurements after the predicted first impact before `δ` joins the unknowns: before,
+    /// nothing observes it.
+    pub min_measurements_after: usize,
+    /// Weight `w` of the prior residual `w·δ` (normalised image units per m/s): 10⁻² makes a
+    /// correction of 0.15 m/s, the scatter of the simulated cell's bounces about the calibrated
+    /// model, cost as much as one measurement 2.3 px off. The rising ball comes at a camera
+    /// that faces its bounce nearly along the line of sight, where its image barely moves: that
+    /// part of `δ` stays near the model, the parts across the line of sight follow the
+    /// measurements.
+    pub prior_weight: f64,
+    /// Largest plausible correction (m/s): a solution beyond it has fitted outliers, and is
+    /// solved again without `δ`.
+    pub max_mps: f64,
+}
+
+impl Default for BounceConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            min_measurements_after: 3,
+            prior_weight: 1e-2,
+            max_mps: 3.0,
         }
     }
 }
@@ -91,6 +149,7 @@ impl Default for RefineConfig {
             jacobian_step: 1e-7,
             radius_depth: RadiusDepthConfig::default(),
             spin: SpinConfig::default(),
+            bounce: BounceConfig::default(),
         }
     }
 }
@@ -179,6 +238,8 @@ pub struct Refined {
     pub v0_in_world: Vector3<f64>,
     /// Spin, world frame (rad/s); zero unless estimated.
     pub spin_in_world_rad_s: Vector3<f64>,
+    /// The correction of the first bounce (m/s, world); zero unless estimated.
+    pub bounce_correction_mps: Vector3<f64>,
     /// Residual evaluations Levenberg–Marquardt made.
     pub evaluations: usize,
     /// Whether it met its tolerances (otherwise it ran out of patience, still improving).
@@ -186,9 +247,10 @@ pub struct Refined {
 }
 
 impl Refined {
-    /// The ball's launch state at `t₀`, spin included.
+    /// The ball's launch state at `t₀`, spin and bounce correction included.
     pub fn launch(&self) -> BallState {
         BallState::launch_spinning(self.p0_in_world, self.v0_in_world, self.spin_in_world_rad_s)
+            .with_bounce_correction(self.bounce_correction_mps)
     }
 }
 
@@ -264,7 +326,8 @@ pub fn residual_norms(
 }
 
 /// Minimises eq. 10 over the `active` measurements (sorted by time), from the launch state
-/// `start` (its spin is the start of the spin's search when that is estimated, else ignored).
+/// `start` (its spin and bounce correction start their search when those are estimated, else
+/// are ignored).
 pub fn refine(
     model: &BallisticModel,
     measurements: &[Measurement],
@@ -295,38 +358,36 @@ pub fn refine(
             reason: "the solution is not finite".into(),
         });
     }
-    let launch = launch_of(x);
-    if launch.spin_rad_s.norm() > config.spin.max_rad_s {
-        return refine(
-            model,
-            measurements,
-            active,
-            start,
-            &RefineConfig::without_spin(),
-        );
+    let launch = problem.layout.launch_of(x);
+    if problem.layout.spin && launch.spin_rad_s.norm() > config.spin.max_rad_s {
+        return refine(model, measurements, active, start, &config.without_spin());
+    }
+    if problem.layout.bounce && launch.bounce_correction_mps.norm() > config.bounce.max_mps {
+        return refine(model, measurements, active, start, &config.without_bounce());
     }
     Ok(Refined {
         p0_in_world: launch.position,
         v0_in_world: launch.velocity,
         spin_in_world_rad_s: launch.spin_rad_s,
+        bounce_correction_mps: launch.bounce_correction_mps,
         evaluations: report.number_of_evaluations,
         converged,
     })
 }
 
-/// The covariance of the unknowns `[p₀; v₀; ω]` at a solution of eq. 10, `σ²·(JᵀJ)⁻¹`, from the
-/// same forward-difference Jacobian `J` Levenberg–Marquardt uses, with the noise variance
+/// The covariance of the unknowns `[p₀; v₀; ω; δ]` at a solution of eq. 10, `σ²·(JᵀJ)⁻¹`, from
+/// the same forward-difference Jacobian `J` Levenberg–Marquardt uses, with the noise variance
 /// estimated from the residual: `σ² = ‖r‖² / (m − n)` over its `m` measurement rows (two per
-/// active measurement, three with the radius in the cost) and `n` unknowns. Without the spin
-/// among them, its rows and columns are zero. `None` when fewer than four measurements are
-/// active or `JᵀJ` is singular.
+/// active measurement, three with the radius in the cost) and `n` unknowns. The rows and
+/// columns of the spin or the bounce correction are zero where they are not among the unknowns.
+/// `None` when fewer than four measurements are active or `JᵀJ` is singular.
 pub fn solution_covariance(
     model: &BallisticModel,
     measurements: &[Measurement],
     active: &[bool],
     launch: &BallState,
     config: &RefineConfig,
-) -> Option<SMatrix<f64, 9, 9>> {
+) -> Option<StateCovariance> {
     let used = active.iter().filter(|a| **a).count();
     if used < 4 {
         return None;
@@ -335,15 +396,18 @@ pub fn solution_covariance(
     let residuals = problem.residuals()?;
     let jacobian = problem.jacobian()?;
     let unknowns = problem.params.len();
-    let measured_rows = problem.rows - problem.prior_rows();
+    let measured_rows = problem.rows - problem.layout.prior_rows();
     let fit: f64 = residuals.rows(0, measured_rows).norm_squared();
     let sigma2 = fit / (measured_rows.saturating_sub(unknowns).max(1)) as f64;
     let information = jacobian.transpose() * &jacobian;
     let inverse = information.try_inverse()? * sigma2;
-    let mut covariance = SMatrix::<f64, 9, 9>::zeros();
-    covariance
-        .view_mut((0, 0), (unknowns, unknowns))
-        .copy_from(&inverse);
+    let in_state = problem.layout.state_indices();
+    let mut covariance = StateCovariance::zeros();
+    for (i, &si) in in_state.iter().enumerate() {
+        for (j, &sj) in in_state.iter().enumerate() {
+            covariance[(si, sj)] = inverse[(i, j)];
+        }
+    }
     covariance
         .iter()
         .all(|v| v.is_finite())
@@ -398,31 +462,109 @@ pub fn reliability_test(
     }
 }
 
-/// The launch state of the unknowns `[p₀; v₀]` or `[p₀; v₀; ω]`.
-fn launch_of(x: &DVector<f64>) -> BallState {
-    let spin = if x.len() == 9 {
-        Vector3::new(x[6], x[7], x[8])
-    } else {
-        Vector3::zeros()
-    };
-    BallState::launch_spinning(
-        Point3::new(x[0], x[1], x[2]),
-        Vector3::new(x[3], x[4], x[5]),
-        spin,
-    )
+/// Which unknowns beyond `[p₀; v₀]` a solve has: the spin `ω`, then the bounce correction `δ`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Layout {
+    spin: bool,
+    bounce: bool,
 }
 
-/// Eq. 10 as a least-squares problem over `[p₀; v₀]`, or `[p₀; v₀; ω]` with the spin prior's
-/// three rows last.
+impl Layout {
+    /// The unknowns for a solve from `start`: the bounce correction only once the measurements
+    /// show the ball after its predicted first impact (module docs), and only while the ball
+    /// flies on from it: a ball the model lands on the floor rolls, which the rolling
+    /// hypothesis (V-D), not three more unknowns of the flight, is there to fit.
+    fn of(
+        model: &BallisticModel,
+        measurements: &[Measurement],
+        active: &[bool],
+        start: &BallState,
+        config: &RefineConfig,
+    ) -> Self {
+        let bounce = config.bounce.enabled && {
+            let first_impact = measurements
+                .last()
+                .and_then(|last| model.state_at(start, last.time_secs.max(0.0)).ok())
+                .filter(|end| end.phase == FlightPhase::Airborne)
+                .and_then(|end| end.last_impact_secs);
+            first_impact.is_some_and(|impact| {
+                measurements
+                    .iter()
+                    .zip(active)
+                    .filter(|(m, a)| **a && m.time_secs > impact)
+                    .count()
+                    >= config.bounce.min_measurements_after
+            })
+        };
+        Self {
+            spin: config.spin.enabled,
+            bounce,
+        }
+    }
+
+    /// Where each unknown sits in a state's `[p; v; ω; δ]` (the covariance's order).
+    fn state_indices(&self) -> Vec<usize> {
+        let mut indices: Vec<usize> = (0..6).collect();
+        if self.spin {
+            indices.extend(6..9);
+        }
+        if self.bounce {
+            indices.extend(9..12);
+        }
+        indices
+    }
+
+    /// The unknowns at `start`.
+    fn params_of(&self, start: &BallState) -> DVector<f64> {
+        let mut x = Vec::with_capacity(12);
+        x.extend(start.position.iter());
+        x.extend(start.velocity.iter());
+        if self.spin {
+            x.extend(start.spin_rad_s.iter());
+        }
+        if self.bounce {
+            x.extend(start.bounce_correction_mps.iter());
+        }
+        DVector::from_vec(x)
+    }
+
+    /// The launch state of the unknowns `x`.
+    fn launch_of(&self, x: &DVector<f64>) -> BallState {
+        let three = |at: usize| Vector3::new(x[at], x[at + 1], x[at + 2]);
+        let spin = if self.spin {
+            three(6)
+        } else {
+            Vector3::zeros()
+        };
+        let bounce_at = if self.spin { 9 } else { 6 };
+        let bounce = if self.bounce {
+            three(bounce_at)
+        } else {
+            Vector3::zeros()
+        };
+        BallState::launch_spinning(Point3::new(x[0], x[1], x[2]), three(3), spin)
+            .with_bounce_correction(bounce)
+    }
+
+    /// Rows of the priors, at the end: the spin's, then the bounce correction's.
+    fn prior_rows(&self) -> usize {
+        3 * (usize::from(self.spin) + usize::from(self.bounce))
+    }
+}
+
+/// Eq. 10 as a least-squares problem over `[p₀; v₀]`, and `ω`, `δ` where the layout has them,
+/// with their priors' rows last.
 struct FlightProblem<'a> {
     model: &'a BallisticModel,
     measurements: &'a [Measurement],
     active: &'a [bool],
+    layout: Layout,
     rows: usize,
     params: DVector<f64>,
     jacobian_step: f64,
     radius_depth: RadiusDepthConfig,
     spin_prior_weight: f64,
+    bounce_prior_weight: f64,
     /// The residuals last computed and where: the solver asks for the Jacobian at the point
     /// whose residuals it has just evaluated, and the forward differences reuse them.
     last: RefCell<Option<(DVector<f64>, DVector<f64>)>>,
@@ -437,35 +579,26 @@ impl<'a> FlightProblem<'a> {
         config: &RefineConfig,
     ) -> Self {
         let used = active.iter().filter(|a| **a).count();
-        let (p, v, w) = (start.position, start.velocity, start.spin_rad_s);
-        let params = if config.spin.enabled {
-            DVector::from_column_slice(&[p.x, p.y, p.z, v.x, v.y, v.z, w.x, w.y, w.z])
-        } else {
-            DVector::from_column_slice(&[p.x, p.y, p.z, v.x, v.y, v.z])
-        };
-        let prior_rows = if config.spin.enabled { 3 } else { 0 };
+        let layout = Layout::of(model, measurements, active, start, config);
         Self {
             model,
             measurements,
             active,
-            rows: 2 * used + config.radius_depth.rows(measurements, active) + prior_rows,
-            params,
+            layout,
+            rows: 2 * used + config.radius_depth.rows(measurements, active) + layout.prior_rows(),
+            params: layout.params_of(start),
             jacobian_step: config.jacobian_step,
             radius_depth: config.radius_depth,
             spin_prior_weight: config.spin.prior_weight,
+            bounce_prior_weight: config.bounce.prior_weight,
             last: RefCell::new(None),
         }
     }
 
-    /// Rows of the spin prior, at the end.
-    fn prior_rows(&self) -> usize {
-        if self.params.len() == 9 { 3 } else { 0 }
-    }
-
     /// Residuals `ŝ_k − s_k` of the active measurements at `x`, into `out` (2 rows each, and a
-    /// third for the radius when it is in the cost), then the spin prior's.
+    /// third for the radius when it is in the cost), then the priors'.
     fn residuals_into(&self, x: &DVector<f64>, out: &mut [f64]) -> Option<()> {
-        let launch = launch_of(x);
+        let launch = self.layout.launch_of(x);
         let radius = self.radius_depth;
         let with_radius = radius.enabled();
         let mut row = 0;
@@ -484,9 +617,15 @@ impl<'a> FlightProblem<'a> {
             }
         })
         .ok()?;
-        if self.prior_rows() == 3 {
+        if self.layout.spin {
             for i in 0..3 {
                 out[row + i] = self.spin_prior_weight * launch.spin_rad_s[i];
+            }
+            row += 3;
+        }
+        if self.layout.bounce {
+            for i in 0..3 {
+                out[row + i] = self.bounce_prior_weight * launch.bounce_correction_mps[i];
             }
         }
         out.iter().all(|v| v.is_finite()).then_some(())

@@ -69,7 +69,7 @@ fn with_the_spin_among_the_unknowns_a_lifted_throw_is_recovered_and_without_it_i
             )
         };
         let (miss, refined) = miss_at_catch(&RefineConfig::default());
-        let (paper_miss, _) = miss_at_catch(&RefineConfig::without_spin());
+        let (paper_miss, _) = miss_at_catch(&RefineConfig::six_unknowns());
         eprintln!("seed {seed}: catch point {miss:.2e} m with spin, {paper_miss:.2e} m without");
         assert!(miss < 1e-3, "seed {seed}: {miss} m");
         assert!(paper_miss > 10.0 * miss, "seed {seed}: {paper_miss} m");
@@ -77,6 +77,45 @@ fn with_the_spin_among_the_unknowns_a_lifted_throw_is_recovered_and_without_it_i
         let v = refined.v0_in_world.normalize();
         let across = |w: nalgebra::Vector3<f64>| w - v * w.dot(&v);
         assert!((across(refined.spin_in_world_rad_s) - across(spin)).norm() < 2.0);
+    }
+}
+
+#[test]
+fn with_the_bounce_among_the_unknowns_a_bounce_unlike_the_models_is_recovered_and_without_it_is_not()
+ {
+    let model = common::model();
+    for seed in [3, 4, 5] {
+        let throw = common::bouncing_off_model(seed);
+        let common::Truth::Flight { p0, v0, .. } = throw.truth else {
+            unreachable!("a bouncing throw has a flight truth")
+        };
+        let truth = |t: f64| throw.model.state_at(&BallState::launch(p0, v0), t).unwrap();
+        let bounce_secs = (1..3000)
+            .map(|k| f64::from(k) * 1e-3)
+            .find(|t| truth(*t).bounces == 1)
+            .expect("a bouncing throw bounces");
+        // Seen for 0.2 s after the bounce, predicted 0.15 s on, still before a second one.
+        let check_secs = bounce_secs + 0.35;
+        assert_eq!(truth(check_secs).bounces, 1);
+        let noise = Noise {
+            sigma_px: 0.2,
+            outlier_fraction: 0.0,
+        };
+        let (ms, _) = measurements(&throw, bounce_secs + 0.2, noise, seed);
+        let linear = fit_drag_free(&ms[..45], &model.gravity(), &LinearConfig::default()).unwrap();
+        let start = BallState::launch(linear.p0_in_world, linear.v0_in_world);
+        let active = vec![true; ms.len()];
+        // The estimator's own model, which bounces the ball otherwise than the truth did.
+        let miss_at = |config: &RefineConfig| {
+            let refined = refine(&model, &ms, &active, &start, config).unwrap();
+            let predicted = model.state_at(&refined.launch(), check_secs).unwrap();
+            (predicted.position - truth(check_secs).position).norm()
+        };
+        let miss = miss_at(&RefineConfig::default().without_spin());
+        let paper_miss = miss_at(&RefineConfig::six_unknowns());
+        eprintln!("seed {seed}: {miss:.2e} m off with the bounce, {paper_miss:.2e} m without");
+        assert!(miss < 0.035, "seed {seed}: {miss} m");
+        assert!(paper_miss > 4.0 * miss, "seed {seed}: {paper_miss} m");
     }
 }
 

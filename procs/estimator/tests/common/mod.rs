@@ -153,6 +153,24 @@ pub fn spinning(seed: u64, backspin_rad_s: f64) -> Throw {
     throw
 }
 
+/// A bouncing throw of `seed` whose floor bounces unlike the estimator's model: gains
+/// (0.62, 0.35, −0.66) and offset (0.15, −0.05, 0.3) m/s instead of the model's
+/// (0.55, 0.2, −0.785) and zero, a ball leaving the floor some 0.3 m/s off.
+pub fn bouncing_off_model(seed: u64) -> Throw {
+    let mut throw = throw(Kind::Bouncing, seed);
+    throw.model = BallisticModel::new(&FlightConfig {
+        bounce_gain: [0.62, 0.35, -0.66],
+        bounce_offset_mps: [0.15, -0.05, 0.3],
+        ..FlightConfig::default()
+    })
+    .unwrap();
+    let Truth::Flight { p0, v0, .. } = throw.truth else {
+        unreachable!("a bouncing throw has a flight truth")
+    };
+    throw.catch_secs = flight_catch(&throw.model, &BallState::launch(p0, v0));
+    throw
+}
+
 /// A seeded throw of `kind`, in the ranges of the simulated cell's default scenario.
 pub fn throw(kind: Kind, seed: u64) -> Throw {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
