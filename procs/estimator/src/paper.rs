@@ -543,8 +543,7 @@ impl PaperEstimator {
             let (catch, bounces) =
                 flight_crossing(&self.model, &start, plane_x_m, &self.config.catch)
                     .unwrap_or((None, 0));
-            // From a state after the impact the crossing finds no bounce, but the ball has had it.
-            let motion = if bounces > 0 || start.bounces > 0 {
+            let motion = if bounces > 0 {
                 MotionClass::Bouncing
             } else {
                 MotionClass::Flying

@@ -127,7 +127,7 @@ pub struct SpinConfig {
     /// show decides, and the unobservable part stays near zero.
     pub prior_weight: f64,
     /// Fastest plausible spin (rad/s): a solution spinning faster has fitted outliers, not lift,
-    /// and the six unknowns are solved instead.
+    /// and the solve is made again without the spin.
     pub max_rad_s: f64,
 }
 
@@ -481,21 +481,11 @@ impl Layout {
         start: &BallState,
         config: &RefineConfig,
     ) -> Self {
-        let bounce = config.bounce.enabled && {
-            let first_impact = measurements
-                .last()
-                .and_then(|last| model.state_at(start, last.time_secs.max(0.0)).ok())
-                .filter(|end| end.phase == FlightPhase::Airborne)
-                .and_then(|end| end.last_impact_secs);
-            first_impact.is_some_and(|impact| {
-                measurements
-                    .iter()
-                    .zip(active)
-                    .filter(|(m, a)| **a && m.time_secs > impact)
-                    .count()
-                    >= config.bounce.min_measurements_after
-            })
-        };
+        // A correction already fitted stays among the unknowns, so that the covariance of a
+        // solution is taken over the unknowns it was solved for.
+        let fitted = start.bounce_correction_mps != Vector3::zeros();
+        let bounce = config.bounce.enabled
+            && (fitted || seen_after_bounce(model, measurements, active, start, config));
         Self {
             spin: config.spin.enabled,
             bounce,
@@ -550,6 +540,29 @@ impl Layout {
     fn prior_rows(&self) -> usize {
         3 * (usize::from(self.spin) + usize::from(self.bounce))
     }
+}
+
+/// Whether at least `min_measurements_after` active measurements follow the ball's first
+/// predicted impact from `start`, and the ball still flies at the last of them.
+fn seen_after_bounce(
+    model: &BallisticModel,
+    measurements: &[Measurement],
+    active: &[bool],
+    start: &BallState,
+    config: &RefineConfig,
+) -> bool {
+    let mut state = *start;
+    let mut after = 0;
+    for (m, a) in measurements.iter().zip(active) {
+        let until = m.time_secs.max(state.time_secs);
+        if model.advance(&mut state, until).is_err() {
+            return false;
+        }
+        if *a && state.bounces > 0 {
+            after += 1;
+        }
+    }
+    after >= config.bounce.min_measurements_after && state.phase == FlightPhase::Airborne
 }
 
 /// Eq. 10 as a least-squares problem over `[p₀; v₀]`, and `ω`, `δ` where the layout has them,

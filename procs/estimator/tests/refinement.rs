@@ -6,7 +6,9 @@ mod common;
 use common::{Kind, Noise, measurements, throw};
 use estimator::linear::{LinearConfig, fit_drag_free};
 use estimator::paper::{Pending, Solution, UpdateError};
-use estimator::refine::{RefineConfig, ReliabilityConfig, refine, reliability_test};
+use estimator::refine::{
+    RefineConfig, ReliabilityConfig, refine, reliability_test, solution_covariance,
+};
 use estimator::{PaperConfig, PaperEstimator};
 use nalgebra::Vector2;
 use shared_types::flight::BallState;
@@ -106,13 +108,22 @@ fn with_the_bounce_among_the_unknowns_a_bounce_unlike_the_models_is_recovered_an
         let start = BallState::launch(linear.p0_in_world, linear.v0_in_world);
         let active = vec![true; ms.len()];
         // The estimator's own model, which bounces the ball otherwise than the truth did.
-        let miss_at = |config: &RefineConfig| {
+        let solve = |config: &RefineConfig| {
             let refined = refine(&model, &ms, &active, &start, config).unwrap();
             let predicted = model.state_at(&refined.launch(), check_secs).unwrap();
-            (predicted.position - truth(check_secs).position).norm()
+            let covariance =
+                solution_covariance(&model, &ms, &active, &refined.launch(), config).unwrap();
+            let bounce_variance: f64 = (9..12).map(|i| covariance[(i, i)]).sum();
+            (
+                (predicted.position - truth(check_secs).position).norm(),
+                bounce_variance,
+            )
         };
-        let miss = miss_at(&RefineConfig::default().without_spin());
-        let paper_miss = miss_at(&RefineConfig::six_unknowns());
+        let (miss, bounce_variance) = solve(&RefineConfig::default().without_spin());
+        let (paper_miss, paper_bounce_variance) = solve(&RefineConfig::six_unknowns());
+        // The covariance is over the unknowns solved for.
+        assert!(bounce_variance > 0.0, "seed {seed}");
+        assert_eq!(paper_bounce_variance, 0.0, "seed {seed}");
         eprintln!("seed {seed}: {miss:.2e} m off with the bounce, {paper_miss:.2e} m without");
         assert!(miss < 0.035, "seed {seed}: {miss} m");
         assert!(paper_miss > 4.0 * miss, "seed {seed}: {paper_miss} m");
