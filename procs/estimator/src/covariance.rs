@@ -4,10 +4,9 @@
 //! The estimators give the covariance `Σ` of a ball state `[p; v; ω; δ]`, spin and bounce
 //! correction included (the launch state for the least-squares estimators, `σ²·(JᵀJ)⁻¹` of their
 //! last solve; the current state for the Kalman filter; the rows of what is not estimated are
-//! zero). The catch point
-//! `p×(x)` is where the path from that state crosses the catch plane, so to first order its
-//! covariance is `J×·Σ·J×ᵀ`, `J× = ∂p×/∂x` by central differences of the same crossing search
-//! the catch comes from.
+//! zero). The catch point `p×(x)` is where the path from that state crosses the catch plane, so
+//! to first order its covariance is `J×·Σ·J×ᵀ`, `J× = ∂p×/∂x` by central differences of the same
+//! crossing search the catch comes from.
 
 use nalgebra::{Matrix3, Matrix6, SMatrix, SVector};
 use shared_types::flight::{BallState, BallisticModel};
@@ -58,8 +57,8 @@ fn as_vector(state: &BallState) -> SVector<f64, STATE_LEN> {
 }
 
 /// `J×·Σ·J×ᵀ`: the covariance of where the path from `start` crosses the plane
-/// `x = plane_x_m`, given the covariance `start_covariance` of `start`'s `[p; v; ω; δ]`. `None` when a
-/// path near `start` does not reach the plane within the horizon.
+/// `x = plane_x_m`, given the covariance `start_covariance` of `start`'s `[p; v; ω; δ]`. `None`
+/// when a path near `start` does not reach the plane within the horizon.
 pub fn catch_point_covariance(
     model: &BallisticModel,
     start: &BallState,
