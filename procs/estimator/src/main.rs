@@ -245,9 +245,8 @@ fn main() -> anyhow::Result<()> {
                 history_buffer.push(m);
             }
             let now_nanos = monotonic_nanos();
-            let adopted = tracker.adopt(&history_buffer, now_nanos);
-            let done = matches!(adopted, Ok(Some(_))) || now_nanos >= join_until_nanos;
-            match adopted {
+            let carried_on = tracker.throw_start_nanos();
+            match tracker.adopt(&history_buffer, now_nanos) {
                 Ok(Some(mut estimate)) => {
                     estimate.trace.mark_received(Stage::Estimator, now_nanos);
                     estimate
@@ -255,15 +254,24 @@ fn main() -> anyhow::Result<()> {
                         .mark_emitted(Stage::Estimator, monotonic_nanos());
                     outputs.estimates.publish(&estimate)?;
                     outputs.published += 1;
-                    tracing::info!(
-                        measurements = estimate.measurements_used,
-                        "took over the throw in progress from the measurement history"
-                    );
+                    if carried_on == Some(estimate.t0_nanos) {
+                        tracing::info!(
+                            measurements = estimate.measurements_used,
+                            "merged frames never received from the measurement history"
+                        );
+                    } else {
+                        tracing::info!(
+                            measurements = estimate.measurements_used,
+                            "took over the throw in progress from the measurement history"
+                        );
+                    }
                 }
                 Ok(None) => {}
                 Err(error) => tracing::warn!("measurement history not used: {error}"),
             }
-            if done {
+            // Watched for the whole window: frames published before our subscription began may
+            // reach the history after a take-over.
+            if now_nanos >= join_until_nanos {
                 history = None;
                 history_buffer = Vec::new();
             }

@@ -22,7 +22,9 @@
 //! **Hot swap.** A replacement estimator reads the measurement history that the running one
 //! publishes ([`Tracker::adopt`]): if the newest throw in it is still going on, it rebuilds the
 //! estimator from those measurements (and its own of the same throw, if it already took some) and
-//! carries on with that throw.
+//! carries on with that throw. Frames it never received that the history brings later (measured
+//! before its subscription began, published after it first read the history) are merged in the
+//! same way.
 
 use std::collections::VecDeque;
 
@@ -608,7 +610,8 @@ impl Tracker {
 
     /// Reads the measurement history of another estimator (a hot swap; see the module
     /// documentation). Returns the rebuilt estimate when it took over a throw in progress at
-    /// `now_nanos`, `None` when there was nothing to take over.
+    /// `now_nanos`, or filled frames missing from the throw it carries on with; `None` when
+    /// there was nothing to do.
     pub fn adopt(
         &mut self,
         history: &[BallMeasurement],
@@ -617,39 +620,28 @@ impl Tracker {
         let current = self.throw_start_nanos();
         // The newest throw that began before ours: ours (or one already taken over) is in the
         // history too, once we publish.
-        let Some(group_start) = history
+        let theirs = history
             .iter()
             .map(|m| m.throw_start_nanos)
             .filter(|start| current.is_none_or(|c| *start < c))
-            .max()
-        else {
-            return Ok(None);
+            .max();
+        let group_start = match (theirs, current) {
+            (Some(start), _) if self.in_progress(history, start, current, now_nanos) => start,
+            // The throw we carry on with, taken over or our own, lacks frames the history has:
+            // those the other estimator measured before our subscription to the detections
+            // began, whose measurements it published after we first read the history.
+            (_, Some(start)) if self.misses_frames_of(history, start) => start,
+            _ => return Ok(None),
         };
+        // Ours and theirs of the same frames agree; theirs are kept.
         let mut merged: Vec<BallMeasurement> = history
             .iter()
             .filter(|m| m.throw_start_nanos == group_start)
+            .chain(&self.throw_measurements)
             .copied()
             .collect();
         merged.sort_by_key(|m| m.stamp_nanos);
         merged.dedup_by_key(|m| m.stamp_nanos);
-        let Some(last) = merged.last().copied() else {
-            return Ok(None);
-        };
-        let absence = self.absence_nanos();
-        let in_progress = match current {
-            // Our throw began while theirs was going on: it is theirs, joined late.
-            Some(start) => start <= last.stamp_nanos.saturating_add(absence),
-            None => now_nanos.saturating_sub(last.stamp_nanos) < absence,
-        };
-        if !in_progress {
-            return Ok(None);
-        }
-        merged.extend(
-            self.throw_measurements
-                .iter()
-                .filter(|m| m.stamp_nanos > last.stamp_nanos)
-                .copied(),
-        );
         merged.truncate(MEASUREMENT_CAPACITY);
         self.scratch.clear();
         for m in &merged {
@@ -661,7 +653,9 @@ impl Tracker {
             })?;
             self.scratch.push(measurement);
         }
-        let newest = *merged.last().unwrap_or(&last);
+        let Some(newest) = merged.last().copied() else {
+            return Ok(None);
+        };
         let now_secs = secs_since(now_nanos, group_start);
         let mut estimate = self
             .estimator
@@ -670,8 +664,11 @@ impl Tracker {
                 frame: newest.frame_sequence,
                 source,
             })?;
-        self.selected_catch_secs = None;
-        self.catch_committed = false;
+        // A throw carried on with keeps the catch it chose (and may have committed to).
+        if current != Some(group_start) {
+            self.selected_catch_secs = None;
+            self.catch_committed = false;
+        }
         if let Some(estimate) = estimate.as_mut() {
             self.select_catch(estimate, now_nanos, now_secs);
         }
@@ -688,5 +685,45 @@ impl Tracker {
             }
         };
         Ok(estimate.map(|e| self.next_message(&e, group_start, newest.trace)))
+    }
+
+    /// Whether the history's throw that began at `start_nanos` is still going on: at
+    /// `now_nanos`, or when ours began (`current`), which is then theirs joined late.
+    fn in_progress(
+        &self,
+        history: &[BallMeasurement],
+        start_nanos: u64,
+        current: Option<u64>,
+        now_nanos: u64,
+    ) -> bool {
+        let Some(last_nanos) = history
+            .iter()
+            .filter(|m| m.throw_start_nanos == start_nanos)
+            .map(|m| m.stamp_nanos)
+            .max()
+        else {
+            return false;
+        };
+        let absence = self.absence_nanos();
+        match current {
+            Some(ours) => ours <= last_nanos.saturating_add(absence),
+            None => now_nanos.saturating_sub(last_nanos) < absence,
+        }
+    }
+
+    /// Whether the history holds a measurement of the throw that began at `start_nanos` older
+    /// than our newest and missing from ours: a frame we will never receive.
+    fn misses_frames_of(&self, history: &[BallMeasurement], start_nanos: u64) -> bool {
+        let Some(newest) = self.throw_measurements.last() else {
+            return false;
+        };
+        history.iter().any(|m| {
+            m.throw_start_nanos == start_nanos
+                && m.stamp_nanos < newest.stamp_nanos
+                && self
+                    .throw_measurements
+                    .binary_search_by_key(&m.stamp_nanos, |own| own.stamp_nanos)
+                    .is_err()
+        })
     }
 }

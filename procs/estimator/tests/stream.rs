@@ -235,6 +235,55 @@ fn a_replacement_rebuilds_the_throw_in_progress_exactly_as_if_it_had_seen_every_
 }
 
 #[test]
+fn frames_the_replacement_never_received_are_merged_from_the_history_when_they_reach_it() {
+    let synthetic = SyntheticThrow::new(5);
+    let config = ProcessConfig::default();
+    let mut running = Tracker::new(Implementation::Paper, &config).unwrap();
+    let history = synthetic.feed(&mut running, 0..80);
+    let mut witness = Tracker::new(Implementation::Ekf, &config).unwrap();
+    synthetic.feed(&mut witness, 0..80);
+    // The replacement reads the history while the running estimator has published up to frame
+    // 59, but its own subscription to the detections begins at frame 70: frames 60–69 reach it
+    // only through the history, later.
+    let mut sut = Tracker::new(Implementation::Ekf, &config).unwrap();
+    let taken_over = sut
+        .adopt(&history[..60], SyntheticThrow::mid(60))
+        .unwrap()
+        .expect("a throw in progress is taken over");
+    assert_eq!(taken_over.measurements_used, 60);
+    synthetic.feed(&mut sut, 70..80);
+    assert_eq!(sut.estimator().estimate().unwrap().measurements_used, 70);
+
+    let merged = sut
+        .adopt(&history, SyntheticThrow::mid(80))
+        .unwrap()
+        .expect("the missing frames are merged");
+    let expected = witness.estimator().estimate().unwrap();
+    assert_eq!(merged.t0_nanos, SyntheticThrow::mid(0));
+    assert_eq!(
+        merged.measurements_used as usize,
+        expected.measurements_used
+    );
+    for i in 0..3 {
+        assert_relative_eq!(
+            merged.p0_in_world_m[i],
+            expected.p0_in_world[i],
+            epsilon = 1e-9
+        );
+        assert_relative_eq!(
+            merged.v0_in_world_mps[i],
+            expected.v0_in_world[i],
+            epsilon = 1e-9
+        );
+    }
+    // Nothing more to merge: the history now holds only frames the replacement has, and the
+    // newest of its own.
+    assert_eq!(sut.adopt(&history, SyntheticThrow::mid(80)).unwrap(), None);
+    let next = synthetic.feed(&mut sut, 80..81);
+    assert_eq!(next[0].throw_start_nanos, SyntheticThrow::mid(0));
+}
+
+#[test]
 fn a_history_whose_throw_ended_long_ago_is_not_taken_over() {
     let synthetic = SyntheticThrow::new(6);
     let config = ProcessConfig::default();
