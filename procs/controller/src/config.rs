@@ -49,8 +49,19 @@ pub struct ControllerConfig {
     /// Smallest singular value ε of the task Jacobian below which the extra damping starts.
     pub singular_region: f64,
     /// Weight ρ (m) of the camera's angular velocity against its linear velocity when not all of
-    /// the twist is reachable within the joint limits (see the `saturation` module).
+    /// the twist is reachable within the joint limits (see the `saturation` module), for a catch
+    /// on the ball's first flight and before the first plan. 0.1: flying balls knocked off the
+    /// fingers had met a camera 3–4 cm off its path, its translation given up for a rotation the
+    /// saturated arm could not give either. Over four series of flying throws in lockstep (30,
+    /// 30, 60 and 60 from throws 0, 100, 200 and 400), 0.3 caught 18, 18, 34 and 30, 0.1 caught
+    /// 26, 24, 46 and 47; on 60 from throw 200, 0.12 caught 35 and 0.07 25, the rotation then
+    /// too weak to keep the ball in view.
     pub rotation_task_weight_m: f64,
+    /// ρ for a catch off the floor, rolling (V-D) or after a bounce: 0.3. There the rotation
+    /// decides, levelling the camera for a rolling ball and keeping a bouncing one in view as the
+    /// camera pitches down to its bounce; at 0.1 the closed-loop tests' rolling catch ended with
+    /// the axis 4.7° off level and their bouncing ball left the image for 4 frames.
+    pub floor_rotation_task_weight_m: f64,
     /// Weight of track motion in the pseudo-inverse (above 1: the slow track moves less).
     pub track_weight: f64,
     /// Largest acceleration commanded to the track (m/s²), below the robot model's if that is
@@ -161,7 +172,8 @@ impl Default for ControllerConfig {
             pseudo_inverse_damping: 1e-3,
             singular_damping: 0.08,
             singular_region: 0.1,
-            rotation_task_weight_m: 0.3,
+            rotation_task_weight_m: 0.1,
+            floor_rotation_task_weight_m: 0.3,
             track_weight: 4.0,
             max_track_acceleration_mps2: 1.6,
             joint_acceleration_share: 0.85,
@@ -268,6 +280,10 @@ impl ControllerConfig {
             ("pseudo_inverse_damping", self.pseudo_inverse_damping),
             ("singular_region", self.singular_region),
             ("rotation_task_weight_m", self.rotation_task_weight_m),
+            (
+                "floor_rotation_task_weight_m",
+                self.floor_rotation_task_weight_m,
+            ),
             (
                 "max_correction_acceleration_mps2",
                 self.max_correction_acceleration_mps2,

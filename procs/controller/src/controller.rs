@@ -189,6 +189,8 @@ struct Throw {
     planned_catch_secs: f64,
     /// Whether that catch is of a rolling ball (V-D).
     planned_rolling: bool,
+    /// Whether that catch follows a bounce.
+    planned_bounce: bool,
     catch: Option<CatchPlan>,
     /// `t₀` of the estimates of this throw (CLOCK_MONOTONIC ns).
     t0_nanos: Option<u64>,
@@ -489,8 +491,12 @@ impl Controller {
                 // Eq. 24 solved within this cycle's joint windows (see `saturation`).
                 let window = self.limiter.window(&previous);
                 let jacobian = self.robot.camera_jacobian(&previous.positions);
-                let resolved =
-                    resolve_within(&jacobian, &twist, &secondary, &window, &self.resolution);
+                // A catch off the floor needs the rotation more (config docs).
+                let mut tuning = self.resolution;
+                if self.throw.planned_bounce || self.throw.planned_rolling {
+                    tuning.rotation_weight_m = self.config.floor_rotation_task_weight_m;
+                }
+                let resolved = resolve_within(&jacobian, &twist, &secondary, &window, &tuning);
                 self.limiter
                     .command_within(&previous, &window, &resolved.velocities)
             }
@@ -721,6 +727,7 @@ impl Controller {
                 self.reference = Reference::Replanned(path);
                 self.throw.planned_axis = Some(optical_axis);
                 self.throw.planned_rolling = rolling;
+                self.throw.planned_bounce = bounce.is_some();
                 if self.phase == Phase::Baseline {
                     self.phase = Phase::Tracking;
                 }
