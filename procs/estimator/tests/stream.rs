@@ -11,7 +11,7 @@ use estimator::stream::{ProcessConfig, ThrowEvent, Tracker};
 use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 use shared_types::camera::CameraIntrinsics;
 use shared_types::kinematics::{ClikOptions, ClikTarget, JointVector, SmartSixOnTrack};
-use shared_types::messages::{BallMeasurement, Circle, Detection, RobotState};
+use shared_types::messages::{BallEstimate, BallMeasurement, Circle, Detection, RobotState};
 
 const ORIGIN_NANOS: u64 = 10_000_000_000;
 const FRAME_NANOS: u64 = 7_142_857;
@@ -197,38 +197,50 @@ impl SyntheticThrow {
     }
 }
 
-#[test]
-fn a_replacement_rebuilds_the_throw_in_progress_exactly_as_if_it_had_seen_every_frame() {
+/// A throw's first 80 frames, the measurement history the paper's estimator published of them,
+/// and an EKF that saw them one by one: its state is the truth a rebuild must reach.
+fn eighty_frames_and_their_witness()
+-> (SyntheticThrow, ProcessConfig, Vec<BallMeasurement>, Tracker) {
     let synthetic = SyntheticThrow::new(5);
     let config = ProcessConfig::default();
     let mut running = Tracker::new(Implementation::Paper, &config).unwrap();
     let history = synthetic.feed(&mut running, 0..80);
-    // The filter's state after every frame, one by one, is the truth the rebuild must reach.
     let mut witness = Tracker::new(Implementation::Ekf, &config).unwrap();
     synthetic.feed(&mut witness, 0..80);
+    (synthetic, config, history, witness)
+}
+
+/// The published estimate is the witness's, which saw every frame of the throw from frame 0.
+fn assert_same_throw_as(published: &BallEstimate, witness: &Tracker) {
+    let expected = witness.estimator().estimate().unwrap();
+    assert_eq!(published.t0_nanos, SyntheticThrow::mid(0));
+    assert_eq!(
+        published.measurements_used as usize,
+        expected.measurements_used
+    );
+    for i in 0..3 {
+        assert_relative_eq!(
+            published.p0_in_world_m[i],
+            expected.p0_in_world[i],
+            epsilon = 1e-9
+        );
+        assert_relative_eq!(
+            published.v0_in_world_mps[i],
+            expected.v0_in_world[i],
+            epsilon = 1e-9
+        );
+    }
+}
+
+#[test]
+fn a_replacement_rebuilds_the_throw_in_progress_exactly_as_if_it_had_seen_every_frame() {
+    let (synthetic, config, history, witness) = eighty_frames_and_their_witness();
     let mut sut = Tracker::new(Implementation::Ekf, &config).unwrap();
     let rebuilt = sut
         .adopt(&history, SyntheticThrow::mid(80))
         .unwrap()
         .expect("a throw in progress is taken over");
-    let expected = witness.estimator().estimate().unwrap();
-    assert_eq!(rebuilt.t0_nanos, SyntheticThrow::mid(0));
-    assert_eq!(
-        rebuilt.measurements_used as usize,
-        expected.measurements_used
-    );
-    for i in 0..3 {
-        assert_relative_eq!(
-            rebuilt.p0_in_world_m[i],
-            expected.p0_in_world[i],
-            epsilon = 1e-9
-        );
-        assert_relative_eq!(
-            rebuilt.v0_in_world_mps[i],
-            expected.v0_in_world[i],
-            epsilon = 1e-9
-        );
-    }
+    assert_same_throw_as(&rebuilt, &witness);
     // It carries on with the same throw.
     let next = synthetic.feed(&mut sut, 80..81);
     assert_eq!(next[0].throw_start_nanos, SyntheticThrow::mid(0));
@@ -236,12 +248,7 @@ fn a_replacement_rebuilds_the_throw_in_progress_exactly_as_if_it_had_seen_every_
 
 #[test]
 fn frames_the_replacement_never_received_are_merged_from_the_history_when_they_reach_it() {
-    let synthetic = SyntheticThrow::new(5);
-    let config = ProcessConfig::default();
-    let mut running = Tracker::new(Implementation::Paper, &config).unwrap();
-    let history = synthetic.feed(&mut running, 0..80);
-    let mut witness = Tracker::new(Implementation::Ekf, &config).unwrap();
-    synthetic.feed(&mut witness, 0..80);
+    let (synthetic, config, history, witness) = eighty_frames_and_their_witness();
     // The replacement reads the history while the running estimator has published up to frame
     // 59, but its own subscription to the detections begins at frame 70: frames 60–69 reach it
     // only through the history, later.
@@ -258,24 +265,7 @@ fn frames_the_replacement_never_received_are_merged_from_the_history_when_they_r
         .adopt(&history, SyntheticThrow::mid(80))
         .unwrap()
         .expect("the missing frames are merged");
-    let expected = witness.estimator().estimate().unwrap();
-    assert_eq!(merged.t0_nanos, SyntheticThrow::mid(0));
-    assert_eq!(
-        merged.measurements_used as usize,
-        expected.measurements_used
-    );
-    for i in 0..3 {
-        assert_relative_eq!(
-            merged.p0_in_world_m[i],
-            expected.p0_in_world[i],
-            epsilon = 1e-9
-        );
-        assert_relative_eq!(
-            merged.v0_in_world_mps[i],
-            expected.v0_in_world[i],
-            epsilon = 1e-9
-        );
-    }
+    assert_same_throw_as(&merged, &witness);
     // Nothing more to merge: the history now holds only frames the replacement has, and the
     // newest of its own.
     assert_eq!(sut.adopt(&history, SyntheticThrow::mid(80)).unwrap(), None);
