@@ -205,21 +205,16 @@ fn a_bounce_correction_adds_to_the_first_bounce_only() {
     let second_out = model.bounce(&second_in);
 
     let mut state = BallState::launch(p0, Vector3::zeros()).with_bounce_correction(correction);
-    model.advance(&mut state, t_first + 0.01).unwrap();
-    assert_eq!(state.bounces, 1);
-    assert_relative_eq!(
-        state.velocity,
-        drag_free_velocity(&first_out, &g, 0.01),
-        epsilon = 1e-9
-    );
-    assert_eq!(state.bounce_correction_mps, Vector3::zeros());
-    model.advance(&mut state, t_second + 0.01).unwrap();
-    assert_eq!(state.bounces, 2);
-    assert_relative_eq!(
-        state.velocity,
-        drag_free_velocity(&second_out, &g, 0.01),
-        epsilon = 1e-9
-    );
+    for (bounces, impact_secs, departure) in [(1, t_first, first_out), (2, t_second, second_out)] {
+        model.advance(&mut state, impact_secs + 0.01).unwrap();
+        assert_eq!(state.bounces, bounces);
+        assert_relative_eq!(
+            state.velocity,
+            drag_free_velocity(&departure, &g, 0.01),
+            epsilon = 1e-9
+        );
+        assert_eq!(state.bounce_correction_mps, Vector3::zeros());
+    }
 }
 
 #[test]

@@ -254,17 +254,15 @@ fn main() -> anyhow::Result<()> {
                         .mark_emitted(Stage::Estimator, monotonic_nanos());
                     outputs.estimates.publish(&estimate)?;
                     outputs.published += 1;
-                    if carried_on == Some(estimate.t0_nanos) {
-                        tracing::info!(
-                            measurements = estimate.measurements_used,
-                            "merged frames never received from the measurement history"
-                        );
+                    let what = if carried_on == Some(estimate.t0_nanos) {
+                        "merged frames never received"
                     } else {
-                        tracing::info!(
-                            measurements = estimate.measurements_used,
-                            "took over the throw in progress from the measurement history"
-                        );
-                    }
+                        "took over the throw in progress"
+                    };
+                    tracing::info!(
+                        measurements = estimate.measurements_used,
+                        "{what} from the measurement history"
+                    );
                 }
                 Ok(None) => {}
                 Err(error) => tracing::warn!("measurement history not used: {error}"),
