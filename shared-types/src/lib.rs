@@ -28,3 +28,4 @@ pub mod kinematics;
 pub mod messages;
 pub mod realtime;
 pub mod services;
+pub mod udp;

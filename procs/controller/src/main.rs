@@ -37,6 +37,7 @@ use shared_types::realtime::{RealtimeSettings, enter_realtime};
 use shared_types::services::{
     DEFAULT_DOMAIN, DETECTIONS, ESTIMATES, GRIPPER, HEARTBEATS, ROBOT_STATE,
 };
+use shared_types::udp::StampedSocket;
 use timing::CycleStats;
 
 /// The catching controller: answers the C4G every 2 ms.
@@ -149,6 +150,8 @@ fn main() -> anyhow::Result<()> {
     let socket = UdpSocket::bind(args.listen)
         .with_context(|| format!("cannot listen on UDP {}", args.listen))?;
     socket.set_read_timeout(Some(Duration::from_millis(args.drive_off_ms.max(1))))?;
+    let mut socket =
+        StampedSocket::new(socket).context("asking for the UDP socket's receive stamps")?;
     // Warnings (no privilege for SCHED_FIFO, no such core) are logged by enter_realtime: the
     // loop then runs without bounded latency, and says so once here.
     let warnings = enter_realtime(&RealtimeSettings {
@@ -162,7 +165,7 @@ fn main() -> anyhow::Result<()> {
     // Tells a script or test that packets sent from now on are answered.
     println!(
         "listening on {} in domain {}",
-        socket.local_addr()?,
+        socket.socket().local_addr()?,
         args.domain
     );
 
@@ -185,7 +188,7 @@ fn main() -> anyhow::Result<()> {
         exit_started_nanos: None,
         exit_requested_nanos: None,
     };
-    let outcome = state.run(&socket, &stop, &report);
+    let outcome = state.run(&mut socket, &stop, &report);
     state.stats.print("at exit");
     outcome
 }
@@ -193,7 +196,7 @@ fn main() -> anyhow::Result<()> {
 impl Loop {
     fn run(
         &mut self,
-        socket: &UdpSocket,
+        socket: &mut StampedSocket,
         stop: &AtomicBool,
         report: &AtomicBool,
     ) -> anyhow::Result<()> {
@@ -206,8 +209,8 @@ impl Loop {
             if stop.load(Ordering::Relaxed) && self.exit_started_nanos.is_none() {
                 self.begin_shutdown();
             }
-            let (len, peer) = match socket.recv_from(&mut input) {
-                Ok(received) => received,
+            let datagram = match socket.receive(&mut input) {
+                Ok(datagram) => datagram,
                 // A signal: its flag is looked at on the next turn.
                 Err(error) if error.kind() == std::io::ErrorKind::Interrupted => continue,
                 Err(error)
@@ -227,20 +230,21 @@ impl Loop {
             // have passed, and a reply to them would only carry a stale sequence number. Answer
             // the newest, cheaply (extrapolated), and count the others: stale, or malformed
             // when they could not have been taken anyway.
-            let (mut len, mut peer, mut late) = (len, peer, false);
-            while datagram_waiting(socket) {
-                match socket.recv_from(&mut input) {
-                    Ok((newer_len, newer_peer)) => {
-                        if self.session.could_take(len) {
+            let (mut datagram, mut late) = (datagram, false);
+            while datagram_waiting(socket.socket()) {
+                match socket.receive(&mut input) {
+                    Ok(newer) => {
+                        if self.session.could_take(datagram.len) {
                             self.stats.stale += 1;
                         } else {
                             self.stats.malformed += 1;
                         }
-                        (len, peer, late) = (newer_len, newer_peer, true);
+                        (datagram, late) = (newer, true);
                     }
                     Err(_) => break,
                 }
             }
+            let (len, peer) = (datagram.len, datagram.from);
             let received_nanos = monotonic_nanos();
             let event = match self.session.receive(&input[..len], &mut output) {
                 Ok(event) => event,
@@ -283,9 +287,15 @@ impl Loop {
                         .reply(command.as_ref().map(|c| &c.joints), &mut output)
                     {
                         Ok(reply_len) => {
-                            send(socket, &output[..reply_len], peer);
+                            send(socket.socket(), &output[..reply_len], peer);
                             let sent_nanos = monotonic_nanos();
-                            self.after_cycle(received_nanos, sent_nanos, &measured, command);
+                            self.after_cycle(
+                                datagram.arrival_nanos,
+                                received_nanos,
+                                sent_nanos,
+                                &measured,
+                                command,
+                            );
                             if self.session.is_closed() {
                                 tracing::info!("the C4G has left open mode");
                                 return Ok(());
@@ -299,7 +309,7 @@ impl Loop {
                     }
                 }
             };
-            send(socket, &output[..reply_len], peer);
+            send(socket.socket(), &output[..reply_len], peer);
         }
     }
 
@@ -334,6 +344,7 @@ impl Loop {
     /// Publishes the cycle's state and records its timing.
     fn after_cycle(
         &mut self,
+        arrival_nanos: u64,
         received_nanos: u64,
         sent_nanos: u64,
         measured: &controller::MeasuredJoints,
@@ -346,6 +357,8 @@ impl Loop {
         self.last_cycle_nanos = Some(received_nanos);
         self.stats
             .record_compute(sent_nanos.saturating_sub(received_nanos));
+        self.stats
+            .record_reply(sent_nanos.saturating_sub(arrival_nanos));
         let mut trace = self.estimate.map_or(Trace::default(), |e| e.trace);
         trace.mark_received(Stage::Controller, received_nanos);
         trace.mark_emitted(Stage::Controller, sent_nanos);

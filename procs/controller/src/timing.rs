@@ -1,5 +1,7 @@
-//! Cycle timing of the process: the period between C4G packets and the compute time from a
-//! packet's arrival to the reply's send, in histograms allocated once at start-up.
+//! Cycle timing of the process, in histograms allocated once at start-up: the period between
+//! C4G packets as the loop reads them, the compute time from reading a packet to sending its
+//! reply, and the reply latency from the packet's arrival at the socket (the kernel's stamp) to
+//! the send, which adds the loop's wake-up to the compute.
 
 use hdrhistogram::Histogram;
 
@@ -10,6 +12,7 @@ const MAX_NANOS: u64 = 1_000_000_000;
 pub struct CycleStats {
     period: Histogram<u64>,
     compute: Histogram<u64>,
+    reply: Histogram<u64>,
     /// Packets the session refused, or could not have taken when they were dropped as stale.
     pub malformed: u64,
     /// Cycles answered with the extrapolated command because they started late.
@@ -27,6 +30,7 @@ impl CycleStats {
         Ok(Self {
             period: histogram()?,
             compute: histogram()?,
+            reply: histogram()?,
             malformed: 0,
             extrapolated: 0,
             stale: 0,
@@ -39,15 +43,24 @@ impl CycleStats {
         self.period.saturating_record(nanos.clamp(1, MAX_NANOS));
     }
 
-    /// Records the time from a packet's arrival to the reply's send (ns).
+    /// Records the time from reading a packet to sending the reply (ns).
     pub fn record_compute(&mut self, nanos: u64) {
         self.compute.saturating_record(nanos.clamp(1, MAX_NANOS));
     }
 
-    /// Prints p50/p99/max of both histograms and the counters to stdout.
+    /// Records the time from a packet's arrival at the socket to the reply's send (ns).
+    pub fn record_reply(&mut self, nanos: u64) {
+        self.reply.saturating_record(nanos.clamp(1, MAX_NANOS));
+    }
+
+    /// Prints p50/p99/max of the histograms and the counters to stdout.
     pub fn print(&self, when: &str) {
         let micros = |h: &Histogram<u64>, q: f64| h.value_at_quantile(q) as f64 * 1e-3;
-        for (name, h) in [("cycle period", &self.period), ("compute", &self.compute)] {
+        for (name, h) in [
+            ("cycle period", &self.period),
+            ("compute", &self.compute),
+            ("reply latency", &self.reply),
+        ] {
             println!(
                 "{name} ({when}): n {} p50 {:.1} µs p99 {:.1} µs max {:.1} µs",
                 h.len(),

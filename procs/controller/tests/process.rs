@@ -304,6 +304,26 @@ fn the_process_answers_every_cycle_survives_bad_packets_and_leaves_open_mode_on_
     assert!(status.success(), "{status}");
     let printed: String = lines_in.try_iter().collect();
     assert!(printed.contains("cycle period (at exit)"), "{printed}");
+    // The reply latency adds the wake-up (arrival to read) to each cycle's compute, so none of
+    // its quantiles can be below the compute's.
+    let quantiles = |name: &str| -> Vec<f64> {
+        let line = printed
+            .lines()
+            .find(|line| line.starts_with(&format!("{name} (at exit)")))
+            .unwrap_or_else(|| panic!("no {name} line in {printed}"));
+        ["p50", "p99", "max"]
+            .iter()
+            .map(|label| {
+                let after = line.split(&format!("{label} ")).nth(1).unwrap();
+                after.split(' ').next().unwrap().parse().unwrap()
+            })
+            .collect()
+    };
+    let (compute, reply) = (quantiles("compute"), quantiles("reply latency"));
+    assert!(
+        compute.iter().zip(&reply).all(|(c, r)| r >= c),
+        "compute {compute:?} µs, reply latency {reply:?} µs"
+    );
     assert!(
         printed.contains(&format!("malformed {}", malformed_at.len())),
         "{printed}"

@@ -25,6 +25,7 @@ use shared_types::kinematics::JointVector;
 use shared_types::messages::{GripperAction, ThrowOutcome};
 use shared_types::realtime::{RealtimeSettings, enter_realtime};
 use shared_types::services::{CELL_EVENTS, DEFAULT_DOMAIN, GRIPPER, TRUTH};
+use shared_types::udp::StampedSocket;
 use world::cell::{Cell, CellConfig};
 use world::emulator::{DeadlinePolicy, EmulatorConfig, EmulatorPhase, ReplyEffect};
 use world::truth_log::{write_header, write_row};
@@ -121,6 +122,8 @@ fn main() -> anyhow::Result<()> {
     socket
         .set_nonblocking(true)
         .context("making the C4G's socket non-blocking")?;
+    let mut socket =
+        StampedSocket::new(socket).context("asking for the C4G socket's receive stamps")?;
     let mut truth_log = match &args.truth_log {
         Some(path) => {
             let mut out = BufWriter::new(
@@ -179,7 +182,13 @@ fn main() -> anyhow::Result<()> {
 
     while !stop.load(Ordering::Relaxed) {
         tick += step_nanos;
-        wait_for(tick, &socket, &mut received, &args.controller, &mut cell);
+        wait_for(
+            tick,
+            &mut socket,
+            &mut received,
+            &args.controller,
+            &mut cell,
+        );
 
         cell.advance_to_with(tick, |truth| {
             if let Err(e) = truth_publisher.publish(truth) {
@@ -199,7 +208,11 @@ fn main() -> anyhow::Result<()> {
             }
             let len = cell.c4g_packet(tick, &mut packet)?;
             // Nobody listening yet gives ECONNREFUSED; the C4G just keeps sending.
-            if socket.send_to(&packet[..len], args.controller).is_err() {
+            if socket
+                .socket()
+                .send_to(&packet[..len], args.controller)
+                .is_err()
+            {
                 send_failures += 1;
             }
             restart_after_drive_off(&mut cell, tick, &mut at_rest_since);
@@ -312,20 +325,20 @@ fn prepare_throws(
 }
 
 /// Waits until `deadline_nanos`, handing every datagram that arrives meanwhile to the C4G with
-/// its arrival time (to within [`REPLY_POLL_NANOS`]). The socket is drained even when the
+/// the kernel's arrival time (see `shared_types::udp`). The socket is drained even when the
 /// deadline has passed already, so replies are never left waiting behind a late loop.
 fn wait_for(
     deadline_nanos: u64,
-    socket: &UdpSocket,
+    socket: &mut StampedSocket,
     buffer: &mut [u8],
     controller: &SocketAddr,
     cell: &mut Cell,
 ) {
     loop {
         loop {
-            match socket.recv_from(buffer) {
-                Ok((len, from)) if from == *controller => {
-                    let effect = cell.c4g_reply(&buffer[..len], monotonic_nanos());
+            match socket.receive(buffer) {
+                Ok(datagram) if datagram.from == *controller => {
+                    let effect = cell.c4g_reply(&buffer[..datagram.len], datagram.arrival_nanos);
                     if let Ok(ReplyEffect::DroveOff(reason)) = effect {
                         tracing::warn!("C4G drive-off: {reason}");
                     }
