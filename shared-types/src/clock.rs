@@ -1,20 +1,30 @@
 //! The one clock of monocatch: CLOCK_MONOTONIC in nanoseconds, shared by every process on the
 //! machine. Only process `main`s read it; library code takes the time as an argument.
 
+use nix::sys::time::TimeSpec;
 use nix::time::{ClockId, ClockNanosleepFlags, clock_gettime, clock_nanosleep};
 
 /// Now, on CLOCK_MONOTONIC (ns).
 pub fn monotonic_nanos() -> u64 {
     // CLOCK_MONOTONIC cannot fail on Linux; a zero would only make a stamp obviously wrong.
-    clock_gettime(ClockId::CLOCK_MONOTONIC)
-        .map(|t| t.tv_sec() as u64 * 1_000_000_000 + t.tv_nsec() as u64)
-        .unwrap_or(0)
+    clock_gettime(ClockId::CLOCK_MONOTONIC).map_or(0, |t| timespec_nanos(&t))
+}
+
+/// Now, on CLOCK_REALTIME (ns): only to carry the kernel's socket stamps, which it takes on this
+/// clock, over to CLOCK_MONOTONIC (`udp`).
+pub(crate) fn realtime_nanos() -> u64 {
+    clock_gettime(ClockId::CLOCK_REALTIME).map_or(0, |t| timespec_nanos(&t))
+}
+
+/// A time of either clock in nanoseconds (negative parts, which neither gives, as zero).
+pub(crate) fn timespec_nanos(t: &TimeSpec) -> u64 {
+    t.tv_sec().max(0) as u64 * 1_000_000_000 + t.tv_nsec().max(0) as u64
 }
 
 /// Sleeps until the absolute CLOCK_MONOTONIC time `deadline_nanos`, so a periodic loop keeps
 /// its period however long each iteration took (no drift from relative sleeps).
 pub fn sleep_until_nanos(deadline_nanos: u64) {
-    let deadline = nix::sys::time::TimeSpec::new(
+    let deadline = TimeSpec::new(
         (deadline_nanos / 1_000_000_000) as i64,
         (deadline_nanos % 1_000_000_000) as i64,
     );

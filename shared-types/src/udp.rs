@@ -14,9 +14,8 @@ use nix::sys::socket::{
     ControlMessageOwned, MsgFlags, SockaddrStorage, recvmsg, setsockopt, sockopt,
 };
 use nix::sys::time::TimeSpec;
-use nix::time::{ClockId, clock_gettime};
 
-use crate::clock::monotonic_nanos;
+use crate::clock::{monotonic_nanos, realtime_nanos, timespec_nanos};
 
 /// A UDP socket whose datagrams carry the kernel's arrival time.
 pub struct StampedSocket {
@@ -32,9 +31,11 @@ pub struct Datagram {
     pub len: usize,
     /// Its sender.
     pub from: SocketAddr,
-    /// When the kernel received it, on CLOCK_MONOTONIC (ns); the time it was read where the
-    /// kernel gave no stamp.
+    /// When the kernel received it, on CLOCK_MONOTONIC (ns); `read_nanos` where the kernel
+    /// gave no stamp.
     pub arrival_nanos: u64,
+    /// When it was read, on CLOCK_MONOTONIC (ns).
+    pub read_nanos: u64,
 }
 
 impl StampedSocket {
@@ -84,31 +85,21 @@ impl StampedSocket {
         };
         let from = message
             .address
-            .and_then(|address| {
-                address
-                    .as_sockaddr_in()
-                    .map(|v4| SocketAddr::from((v4.ip(), v4.port())))
-                    .or_else(|| {
-                        address
-                            .as_sockaddr_in6()
-                            .map(|v6| SocketAddr::from((v6.ip(), v6.port())))
-                    })
-            })
+            .and_then(
+                |address| match (address.as_sockaddr_in(), address.as_sockaddr_in6()) {
+                    (Some(v4), _) => Some(SocketAddr::from(*v4)),
+                    (_, Some(v6)) => Some(SocketAddr::from(*v6)),
+                    _ => None,
+                },
+            )
             .ok_or_else(|| io::Error::other("a datagram without an IP sender"))?;
         Ok(Datagram {
             len: message.bytes,
             from,
             arrival_nanos,
+            read_nanos,
         })
     }
-}
-
-fn realtime_nanos() -> u64 {
-    clock_gettime(ClockId::CLOCK_REALTIME).map_or(0, |t| timespec_nanos(&t))
-}
-
-fn timespec_nanos(t: &TimeSpec) -> u64 {
-    t.tv_sec().max(0) as u64 * 1_000_000_000 + t.tv_nsec().max(0) as u64
 }
 
 #[cfg(test)]
@@ -138,6 +129,7 @@ mod tests {
         assert!(datagram.arrival_nanos + 1_000_000 >= before);
         assert!(datagram.arrival_nanos <= after + 1_000_000);
         assert!(datagram.arrival_nanos < read_from);
+        assert!(datagram.read_nanos >= read_from);
     }
 
     fn bound() -> StampedSocket {

@@ -244,8 +244,7 @@ impl Loop {
                     Err(_) => break,
                 }
             }
-            let (len, peer) = (datagram.len, datagram.from);
-            let received_nanos = monotonic_nanos();
+            let (len, peer, received_nanos) = (datagram.len, datagram.from, datagram.read_nanos);
             let event = match self.session.receive(&input[..len], &mut output) {
                 Ok(event) => event,
                 Err(error) => {

@@ -45,6 +45,9 @@ struct C4g {
     transmission: CellTransmission,
     motor_rev: [f64; AXES],
     modes: [AxisMode; AXES],
+    /// Longest time from sending a cyclic packet to receiving its reply, as this end sees it
+    /// (ns): an upper bound on the process's own reply latency.
+    longest_round_trip_nanos: u64,
 }
 
 impl C4g {
@@ -107,8 +110,16 @@ impl C4g {
 
     /// Sends one cyclic packet and applies the reply as a C4G in mode 4 does.
     fn cycle(&mut self) -> PacketToC4g {
+        let sent_nanos = monotonic_nanos();
         let seq = self.send_cyclic();
-        self.apply_reply(seq)
+        let reply = self.apply_reply(seq);
+        self.record_round_trip(sent_nanos);
+        reply
+    }
+
+    fn record_round_trip(&mut self, sent_nanos: u64) {
+        let round_trip = monotonic_nanos() - sent_nanos;
+        self.longest_round_trip_nanos = self.longest_round_trip_nanos.max(round_trip);
     }
 
     /// Sends one cyclic packet; returns its sequence number.
@@ -215,6 +226,7 @@ fn the_process_answers_every_cycle_survives_bad_packets_and_leaves_open_mode_on_
         motor_rev: transmission.motor_from_joints(&start),
         transmission,
         modes: [AxisMode::AbsolutePosition; AXES],
+        longest_round_trip_nanos: 0,
     };
     c4g.handshake();
 
@@ -243,6 +255,7 @@ fn the_process_answers_every_cycle_survives_bad_packets_and_leaves_open_mode_on_
             // (The first may still be answered if the second had not arrived when it was read;
             // replies come in order and the newest is always answered.)
             let oldest = reply_sequence(c4g.seq);
+            let burst_nanos = monotonic_nanos();
             for _ in 0..3 {
                 c4g.send_cyclic();
             }
@@ -255,6 +268,7 @@ fn the_process_answers_every_cycle_survives_bad_packets_and_leaves_open_mode_on_
                     for (i, axis) in reply.axes().iter().enumerate() {
                         c4g.motor_rev[i] = f64::from(axis.target_position_rev);
                     }
+                    c4g.record_round_trip(burst_nanos);
                     break;
                 }
             }
@@ -304,25 +318,25 @@ fn the_process_answers_every_cycle_survives_bad_packets_and_leaves_open_mode_on_
     assert!(status.success(), "{status}");
     let printed: String = lines_in.try_iter().collect();
     assert!(printed.contains("cycle period (at exit)"), "{printed}");
-    // The reply latency adds the wake-up (arrival to read) to each cycle's compute, so none of
-    // its quantiles can be below the compute's.
-    let quantiles = |name: &str| -> Vec<f64> {
-        let line = printed
-            .lines()
-            .find(|line| line.starts_with(&format!("{name} (at exit)")))
-            .unwrap_or_else(|| panic!("no {name} line in {printed}"));
-        ["p50", "p99", "max"]
-            .iter()
-            .map(|label| {
-                let after = line.split(&format!("{label} ")).nth(1).unwrap();
-                after.split(' ').next().unwrap().parse().unwrap()
-            })
-            .collect()
-    };
-    let (compute, reply) = (quantiles("compute"), quantiles("reply latency"));
+    // The process times each reply from its packet's arrival at its socket, which comes after
+    // this end sent it, to its send, which comes before this end received the reply: its
+    // longest reply latency is within the longest round trip measured here (with a margin for
+    // the histogram's three significant digits and the print's 0.1 µs).
+    let reply_line = printed
+        .lines()
+        .find(|line| line.starts_with("reply latency (at exit)"))
+        .unwrap_or_else(|| panic!("no reply latency line in {printed}"));
+    let longest_reply_micros: f64 = reply_line
+        .split("max ")
+        .nth(1)
+        .and_then(|after| after.split(' ').next())
+        .and_then(|value| value.parse().ok())
+        .unwrap_or_else(|| panic!("no maximum in {reply_line}"));
+    let longest_round_trip_micros = c4g.longest_round_trip_nanos as f64 * 1e-3;
     assert!(
-        compute.iter().zip(&reply).all(|(c, r)| r >= c),
-        "compute {compute:?} µs, reply latency {reply:?} µs"
+        longest_reply_micros > 0.0
+            && longest_reply_micros <= longest_round_trip_micros * 1.001 + 0.1,
+        "reply latency max {longest_reply_micros} µs, round trip max {longest_round_trip_micros} µs"
     );
     assert!(
         printed.contains(&format!("malformed {}", malformed_at.len())),
