@@ -10,10 +10,26 @@ pub fn monotonic_nanos() -> u64 {
     clock_gettime(ClockId::CLOCK_MONOTONIC).map_or(0, |t| timespec_nanos(&t))
 }
 
-/// Now, on CLOCK_REALTIME (ns): only to carry the kernel's socket stamps, which it takes on this
-/// clock, over to CLOCK_MONOTONIC (`udp`).
-pub(crate) fn realtime_nanos() -> u64 {
-    clock_gettime(ClockId::CLOCK_REALTIME).map_or(0, |t| timespec_nanos(&t))
+/// CLOCK_REALTIME minus CLOCK_MONOTONIC now (ns): only to carry the kernel's socket stamps,
+/// which it takes on the wall clock, over to CLOCK_MONOTONIC (`udp`). The wall clock is read
+/// between two monotonic readings and the tightest of a few brackets kept, so a preemption
+/// between the readings cannot pass for a shift of the clocks.
+pub(crate) fn realtime_minus_monotonic_nanos() -> i128 {
+    let mut best = (u64::MAX, 0_i128);
+    for _ in 0..4 {
+        let before = monotonic_nanos();
+        let realtime = clock_gettime(ClockId::CLOCK_REALTIME).map_or(0, |t| timespec_nanos(&t));
+        let after = monotonic_nanos();
+        let gap = after.saturating_sub(before);
+        if gap < best.0 {
+            best = (gap, realtime as i128 - (before / 2 + after / 2) as i128);
+        }
+        // Uninterrupted readings take a few tens of nanoseconds.
+        if gap < 1_000 {
+            break;
+        }
+    }
+    best.1
 }
 
 /// A time of either clock in nanoseconds (negative parts, which neither gives, as zero).
@@ -39,6 +55,20 @@ pub fn sleep_until_nanos(deadline_nanos: u64) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_clock_offset_carries_a_wall_clock_reading_over_to_the_monotonic_clock() {
+        let before = monotonic_nanos();
+        let realtime = clock_gettime(ClockId::CLOCK_REALTIME).map(|t| timespec_nanos(&t));
+        let after = monotonic_nanos();
+        let carried = realtime.unwrap() as i128 - realtime_minus_monotonic_nanos();
+        // Within the bracket, with a millisecond for a preemption and the wall clock's slew.
+        assert!(
+            carried + 1_000_000 >= before as i128,
+            "{carried} vs {before}"
+        );
+        assert!(carried <= after as i128 + 1_000_000, "{carried} vs {after}");
+    }
 
     #[test]
     fn sleeping_until_a_deadline_wakes_at_or_after_it() {

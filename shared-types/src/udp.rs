@@ -15,7 +15,7 @@ use nix::sys::socket::{
 };
 use nix::sys::time::TimeSpec;
 
-use crate::clock::{monotonic_nanos, realtime_nanos, timespec_nanos};
+use crate::clock::{monotonic_nanos, realtime_minus_monotonic_nanos, timespec_nanos};
 
 /// A UDP socket whose datagrams carry the kernel's arrival time.
 pub struct StampedSocket {
@@ -77,7 +77,7 @@ impl StampedSocket {
             });
         let arrival_nanos = match stamp {
             Some(stamp) => {
-                let offset = realtime_nanos() as i128 - read_nanos as i128;
+                let offset = realtime_minus_monotonic_nanos();
                 let arrival = timespec_nanos(&stamp) as i128 - offset;
                 arrival.clamp(0, read_nanos as i128) as u64
             }

@@ -286,8 +286,10 @@ impl Loop {
                         .reply(command.as_ref().map(|c| &c.joints), &mut output)
                     {
                         Ok(reply_len) => {
-                            send(socket.socket(), &output[..reply_len], peer);
+                            // Timed as handed to the kernel: once sent, the receiver it wakes
+                            // may preempt this loop before it could read the clock.
                             let sent_nanos = monotonic_nanos();
+                            send(socket.socket(), &output[..reply_len], peer);
                             self.after_cycle(
                                 datagram.arrival_nanos,
                                 received_nanos,

@@ -1,7 +1,7 @@
 //! Cycle timing of the process, in histograms allocated once at start-up: the period between
-//! C4G packets as the loop reads them, the compute time from reading a packet to sending its
-//! reply, and the reply latency from the packet's arrival at the socket (the kernel's stamp) to
-//! the send, which adds the loop's wake-up to the compute.
+//! C4G packets as the loop reads them, the compute time from reading a packet to handing its
+//! reply to the kernel's send, and the reply latency from the packet's arrival at the socket (the
+//! kernel's stamp) to that hand-over, which adds the loop's wake-up to the compute.
 
 use hdrhistogram::Histogram;
 

@@ -321,7 +321,8 @@ fn the_process_answers_every_cycle_survives_bad_packets_and_leaves_open_mode_on_
     // The process times each reply from its packet's arrival at its socket, which comes after
     // this end sent it, to its send, which comes before this end received the reply: its
     // longest reply latency is within the longest round trip measured here (with a margin for
-    // the histogram's three significant digits and the print's 0.1 µs).
+    // the histogram's three significant digits, the print's 0.1 µs and the microsecond within
+    // which the process relates the kernel's wall-clock stamp to the monotonic clock).
     let reply_line = printed
         .lines()
         .find(|line| line.starts_with("reply latency (at exit)"))
@@ -335,7 +336,7 @@ fn the_process_answers_every_cycle_survives_bad_packets_and_leaves_open_mode_on_
     let longest_round_trip_micros = c4g.longest_round_trip_nanos as f64 * 1e-3;
     assert!(
         longest_reply_micros > 0.0
-            && longest_reply_micros <= longest_round_trip_micros * 1.001 + 0.1,
+            && longest_reply_micros <= longest_round_trip_micros * 1.001 + 1.1,
         "reply latency max {longest_reply_micros} µs, round trip max {longest_round_trip_micros} µs"
     );
     assert!(
