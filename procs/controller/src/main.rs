@@ -2,11 +2,17 @@
 //! answered within the cycle with the next joint targets (paper VI–VII), computed from the latest
 //! estimate and detection on the bus, taken without waiting.
 //!
+//! Each cycle's command is computed right after the previous reply went out, for the next
+//! packet's expected arrival: a packet is answered with a command already made, so the reply
+//! waits only for the loop's wake-up, never for the kinematics. (The controller's feedback is its
+//! own commanded joints, so nothing in the packet is missing from that computation; an estimate
+//! acts one cycle later for it.)
+//!
 //! The only blocking call of the cycle is the `recv` that waits for the C4G's next packet; its
 //! timeout (`--drive-off-ms`) is how a C4G that stopped sending (drive off, cable) is noticed: the
 //! process reports it and waits for a new handshake. When packets have queued up (the loop was
 //! late), only the newest is answered — the older ones' deadlines have passed — and with
-//! [`Controller::extrapolate`], which costs no kinematics.
+//! [`Controller::extrapolate`] one cycle on from the command made, which costs no kinematics.
 //!
 //! SIGINT/SIGTERM bring the arm to rest within its limits, then leave open mode (the exit status
 //! in every reply until the C4G reports its axes out of open mode), then exit 0. SIGUSR1 prints
@@ -99,6 +105,10 @@ struct Loop {
     stats: CycleStats,
     estimate: Option<BallEstimate>,
     detection: Option<Detection>,
+    /// The command for the next packet, made right after the last reply.
+    next_command: Option<Command>,
+    /// When the command in flight was made, from the bus as it was then.
+    command_made_nanos: u64,
     last_gripper: Option<u32>,
     heartbeat: Heartbeat,
     cycle: u64,
@@ -181,6 +191,8 @@ fn main() -> anyhow::Result<()> {
         stats: CycleStats::new()?,
         estimate: None,
         detection: None,
+        next_command: None,
+        command_made_nanos: 0,
         last_gripper: None,
         heartbeat,
         cycle: 0,
@@ -276,7 +288,15 @@ impl Loop {
                             "following error over the C4G's threshold: reported, the C4G drives off"
                         );
                     }
-                    let command = self.compute(received_nanos, &measured, late);
+                    let command = match self.next_command.take() {
+                        Some(_) if late => {
+                            self.stats.extrapolated += 1;
+                            self.controller.extrapolate()
+                        }
+                        Some(command) => Some(command),
+                        // The first cycle: nothing made ahead yet.
+                        None => Some(self.compute(received_nanos, &measured)),
+                    };
                     if self.shutdown_overdue(received_nanos) {
                         tracing::warn!("the C4G did not confirm leaving open mode; exiting");
                         return Ok(());
@@ -301,6 +321,8 @@ impl Loop {
                                 tracing::info!("the C4G has left open mode");
                                 return Ok(());
                             }
+                            let next_nanos = datagram.arrival_nanos + self.cycle_nanos();
+                            self.next_command = Some(self.compute(next_nanos, &measured));
                             continue;
                         }
                         Err(error) => {
@@ -314,32 +336,36 @@ impl Loop {
         }
     }
 
-    /// The command of one cycle: the full step, or the extrapolation when the cycle is late.
-    fn compute(
-        &mut self,
-        now_nanos: u64,
-        measured: &controller::MeasuredJoints,
-        late: bool,
-    ) -> Option<Command> {
-        if late && let Some(command) = self.controller.extrapolate() {
-            self.stats.extrapolated += 1;
-            return Some(command);
-        }
+    fn cycle_nanos(&self) -> u64 {
+        (self.config.cycle_secs * 1e9).round() as u64
+    }
+
+    /// The command for the packet expected at `for_nanos`, from what the bus holds now; its
+    /// time is the compute histogram's.
+    fn compute(&mut self, for_nanos: u64, measured: &controller::MeasuredJoints) -> Command {
+        let started_nanos = monotonic_nanos();
         // Drain the bus without waiting; a newer sample replaces the one kept.
         if let Ok(Some(estimate)) = self.ports.estimates.latest() {
             let mut estimate = estimate;
-            estimate.trace.mark_received(Stage::Controller, now_nanos);
+            estimate
+                .trace
+                .mark_received(Stage::Controller, started_nanos);
             self.estimate = Some(estimate);
         }
         if let Ok(Some(detection)) = self.ports.detections.latest() {
             self.detection = Some(detection);
         }
-        Some(self.controller.step(
-            now_nanos,
+        let command = self.controller.step(
+            for_nanos,
             measured,
             self.estimate.as_ref(),
             self.detection.as_ref(),
-        ))
+        );
+        self.command_made_nanos = started_nanos;
+        let took_nanos = monotonic_nanos().saturating_sub(started_nanos);
+        self.stats.record_compute(took_nanos);
+        self.heartbeat.last_processing_nanos = took_nanos;
+        command
     }
 
     /// Publishes the cycle's state and records its timing.
@@ -357,11 +383,10 @@ impl Loop {
         }
         self.last_cycle_nanos = Some(received_nanos);
         self.stats
-            .record_compute(sent_nanos.saturating_sub(received_nanos));
-        self.stats
             .record_reply(sent_nanos.saturating_sub(arrival_nanos));
+        // The estimate the sent command was made from, from the making to the send.
         let mut trace = self.estimate.map_or(Trace::default(), |e| e.trace);
-        trace.mark_received(Stage::Controller, received_nanos);
+        trace.mark_received(Stage::Controller, self.command_made_nanos);
         trace.mark_emitted(Stage::Controller, sent_nanos);
         let state = measured.robot_state(&self.robot, self.cycle, received_nanos, trace);
         if self.ports.robot_state.publish(&state).is_ok() {
@@ -381,7 +406,6 @@ impl Loop {
                 }
             }
         }
-        self.heartbeat.last_processing_nanos = sent_nanos.saturating_sub(received_nanos);
         if self.cycle.is_multiple_of(HEARTBEAT_CYCLES) {
             self.heartbeat.stamp_nanos = sent_nanos;
             // Best effort: a heartbeat that cannot be sent is the supervisor's to notice.
@@ -424,6 +448,7 @@ impl Loop {
     /// stopped, and the next cyclic exchange starts from there.
     fn start_over(&mut self) -> anyhow::Result<()> {
         self.controller = Controller::new(self.config, self.robot.clone(), self.camera)?;
+        self.next_command = None;
         self.last_cycle_nanos = None;
         Ok(())
     }

@@ -1,7 +1,8 @@
 //! Cycle timing of the process, in histograms allocated once at start-up: the period between
-//! C4G packets as the loop reads them, the compute time from reading a packet to handing its
-//! reply to the kernel's send, and the reply latency from the packet's arrival at the socket (the
-//! kernel's stamp) to that hand-over, which adds the loop's wake-up to the compute.
+//! C4G packets as the loop reads them, the compute time of each cycle's command (made a cycle
+//! ahead, after the previous reply), and the reply latency from the packet's arrival at the
+//! socket (the kernel's stamp) to handing its reply to the kernel's send: the loop's wake-up and
+//! the packet's decoding and encoding.
 
 use hdrhistogram::Histogram;
 
@@ -43,7 +44,7 @@ impl CycleStats {
         self.period.saturating_record(nanos.clamp(1, MAX_NANOS));
     }
 
-    /// Records the time from reading a packet to sending the reply (ns).
+    /// Records the time one cycle's command took to make (ns).
     pub fn record_compute(&mut self, nanos: u64) {
         self.compute.saturating_record(nanos.clamp(1, MAX_NANOS));
     }

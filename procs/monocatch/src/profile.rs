@@ -89,7 +89,8 @@ pub struct StageProfile {
     /// The stage, as the launch file names its process.
     pub stage: &'static str,
     /// From its input's arrival to its output's publication; the grabber's from the end of the
-    /// exposure; the controller's is the compute time of every C4G cycle.
+    /// exposure; the controller's runs from taking its inputs off the bus, when it makes a
+    /// cycle's command a cycle ahead, to the reply that carries it, for every C4G cycle.
     pub processing: Option<Measured>,
     /// From the previous stage's publication to this stage's receipt; the controller's from the
     /// estimate's publication to the first C4G cycle that used it.

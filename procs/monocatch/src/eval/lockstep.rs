@@ -13,7 +13,7 @@ use std::collections::VecDeque;
 use std::time::Instant;
 
 use anyhow::Context;
-use controller::{C4gSession, Controller, ControllerConfig, SessionEvent};
+use controller::{C4gSession, Command, Controller, ControllerConfig, SessionEvent};
 use detector::DetectorConfig;
 use detector::frames::FrameDetector;
 use estimator::paper::MEASUREMENT_CAPACITY;
@@ -27,7 +27,7 @@ use shared_types::camera::CameraIntrinsics;
 use shared_types::kinematics::{ClikOptions, ClikTarget, JointVector, SmartSixOnTrack};
 use shared_types::messages::{
     BallEstimate, BallMeasurement, BallPhase, CellEvent, CellTruth, Detection, FrameHeader,
-    GripperAction, MotionClass, PixelFormat, RobotState, Stage, ThrowOutcome,
+    GripperAction, MotionClass, PixelFormat, RobotState, Stage, ThrowOutcome, Trace,
 };
 use world::cell::{Cell, CellConfig};
 use world::{Scenario, ThrowClass};
@@ -453,6 +453,9 @@ pub fn run_throw(
     let mut frame_sequence = 0u64;
     let mut latest_estimate: Option<BallEstimate> = None;
     let mut latest_detection: Option<Detection> = None;
+    // As the controller process does, each cycle's command is made right after the previous
+    // reply, from the bus as it was then; kept with its estimate's trace.
+    let mut next_command: Option<(Command, Trace)> = None;
     let mut gripper = GripperAction::Open;
     let mut judged: Option<CellEvent> = None;
     let mut end_nanos =
@@ -511,15 +514,25 @@ pub fn run_throw(
                 SessionEvent::Restarted { reply_len } => {
                     controller = Controller::new(controller_config, robot.clone(), camera)
                         .context("rebuilding the controller")?;
+                    next_command = None;
                     reply_len
                 }
                 SessionEvent::Cycle { measured, .. } => {
-                    let command = controller.step(
-                        now,
-                        &measured,
-                        latest_estimate.as_ref(),
-                        latest_detection.as_ref(),
-                    );
+                    let make = |controller: &mut Controller, for_nanos| {
+                        let command = controller.step(
+                            for_nanos,
+                            &measured,
+                            latest_estimate.as_ref(),
+                            latest_detection.as_ref(),
+                        );
+                        let mut trace = latest_estimate.map(|e| e.trace).unwrap_or_default();
+                        trace.mark_received(Stage::Controller, now);
+                        (command, trace)
+                    };
+                    let (command, mut trace) = match next_command.take() {
+                        Some(made) => made,
+                        None => make(&mut controller, now),
+                    };
                     if let Some(series) = series.as_mut()
                         && now >= release_nanos
                         && cycle_count.is_multiple_of(SERIES_EVERY_CYCLES)
@@ -538,8 +551,6 @@ pub fn run_throw(
                         cell.command_gripper(gripper, now)
                             .context("commanding the gripper")?;
                     }
-                    let mut trace = latest_estimate.map(|e| e.trace).unwrap_or_default();
-                    trace.mark_received(Stage::Controller, now);
                     trace.mark_emitted(Stage::Controller, now);
                     let state = measured.robot_state(&robot, cycle_count, now, trace);
                     cycle_count += 1;
@@ -572,9 +583,11 @@ pub fn run_throw(
                         tracker = replacement;
                         record.estimator_swap_s = Some(since_release_s(now));
                     }
-                    session
+                    let reply_len = session
                         .reply(Some(&command.joints), &mut reply)
-                        .context("the controller's reply")?
+                        .context("the controller's reply")?;
+                    next_command = Some(make(&mut controller, now + CYCLE_NANOS));
+                    reply_len
                 }
             };
             // A refused reply is counted by the emulator, which drives off if it must.
