@@ -296,6 +296,15 @@ impl C4gEmulator {
         &self.drive_offs
     }
 
+    /// The packet written last left at `sent_nanos`, later than the cycle it was written for: a
+    /// real C4G sends on its tick, this one may send behind its own physics, and its lateness
+    /// is not the PC's to answer for. The reply's cycle runs from here.
+    pub fn packet_left_at(&mut self, sent_nanos: u64) {
+        if let Some(outstanding) = self.outstanding.as_mut() {
+            outstanding.sent_nanos = outstanding.sent_nanos.max(sent_nanos);
+        }
+    }
+
     /// Counts a packet that came from an address other than the PC's; it is dropped.
     pub fn count_foreign(&mut self) {
         self.counters.foreign += 1;

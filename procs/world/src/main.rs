@@ -207,6 +207,8 @@ fn main() -> anyhow::Result<()> {
                 next_cycle += cycle_nanos;
             }
             let len = cell.c4g_packet(tick, &mut packet)?;
+            // Behind its tick (the physics, a preemption), the reply's deadline runs from now.
+            cell.emulator_mut().packet_left_at(monotonic_nanos());
             // Nobody listening yet gives ECONNREFUSED; the C4G just keeps sending.
             if socket
                 .socket()

@@ -417,6 +417,38 @@ fn malformed_foreign_late_and_wrong_sequence_packets_are_counted_and_dropped() {
 }
 
 #[test]
+fn a_packet_sent_late_gives_its_reply_a_cycle_from_when_it_left() {
+    // Tolerant of the one late reply below, so the exchange goes on after it.
+    let (mut sut, mut peer) = started(DeadlinePolicy::Tolerate { consecutive: 1 });
+    let cycle = ALL_MODE4;
+    let left_nanos = cycle * CYCLE_NANOS + 700_000;
+    let packet = send(&mut sut, cycle);
+    sut.packet_left_at(left_nanos);
+    let reply = peer.answer(&packet, None);
+    // Past the tick's deadline, within a cycle of the send.
+    assert_eq!(
+        sut.receive(&reply, left_nanos + CYCLE_NANOS - 1),
+        Ok(ReplyEffect::Target)
+    );
+    // A cycle after the send is late, however late the packet left.
+    let packet = send(&mut sut, cycle + 1);
+    sut.packet_left_at((cycle + 1) * CYCLE_NANOS + 300_000);
+    let reply = peer.answer(&packet, None);
+    assert!(matches!(
+        sut.receive(&reply, (cycle + 1) * CYCLE_NANOS + 300_000 + CYCLE_NANOS),
+        Err(ReplyError::Late { .. })
+    ));
+    // A stamp before the tick cannot move the deadline earlier.
+    let packet = send(&mut sut, cycle + 2);
+    sut.packet_left_at(0);
+    let reply = peer.answer(&packet, None);
+    assert_eq!(
+        sut.receive(&reply, (cycle + 3) * CYCLE_NANOS - 1),
+        Ok(ReplyEffect::Target)
+    );
+}
+
+#[test]
 fn a_changed_init_echo_is_malformed_and_restarts_the_handshake() {
     let mut sut = emulator(DeadlinePolicy::Strict);
     let mut peer = Peer::default();
