@@ -224,6 +224,14 @@ impl ArmModel {
         self.braking
     }
 
+    /// Whether the arm has settled in its ready pose (`initial_joints`): every axis within
+    /// 2·10⁻³ of it and slower than 10⁻² per second, as the controller leaves it when its return
+    /// ends. A thrower waits for this (the world process).
+    #[must_use]
+    pub fn is_settled_in_ready_pose(&self) -> bool {
+        (self.positions - self.config.initial_joints).amax() < 2e-3 && self.velocities.amax() < 1e-2
+    }
+
     /// Whether every axis is still.
     #[must_use]
     pub fn is_at_rest(&self) -> bool {

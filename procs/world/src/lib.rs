@@ -64,5 +64,5 @@ pub use simulator::{
     AdvanceError, BallEvent, BallEventKind, BallSimulator, DEFAULT_STEP_S, MAX_STEP_S,
     SimulatorCreateError,
 };
-pub use throws::{Throw, ThrowClass, ThrowError, ThrowGenerator};
+pub use throws::{READY_WAIT_MAX_S, Throw, ThrowClass, ThrowError, ThrowGenerator};
 pub use trajectory::{MOCAP_PERIOD_S, SampleError, Trajectory, TruthSample};

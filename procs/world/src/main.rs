@@ -6,7 +6,9 @@
 //! that come back within the cycle. It takes gripper commands from the controller, publishes the
 //! cell's events, writes the 250 Hz motion-capture log, and logs each throw's outcome and, at
 //! exit, the C4G's counters. Before a controller answers, the C4G keeps sending synchronisation
-//! packets; after a drive-off it restarts its handshake once the arm is at rest.
+//! packets; after a drive-off it restarts its handshake once the arm is at rest. As a person
+//! throwing would, it releases a throw only once the arm has settled back in its ready pose
+//! (`--initial-joints`), up to `READY_WAIT_MAX_S` after the throw's schedule.
 
 use std::fs::File;
 use std::io::{BufWriter, ErrorKind, Write};
@@ -29,7 +31,7 @@ use shared_types::udp::StampedSocket;
 use world::cell::{Cell, CellConfig};
 use world::emulator::{DeadlinePolicy, EmulatorConfig, EmulatorPhase, ReplyEffect};
 use world::truth_log::{write_header, write_row};
-use world::{Scenario, Throw, ThrowClass, ThrowGenerator};
+use world::{READY_WAIT_MAX_S, Scenario, Throw, ThrowClass, ThrowGenerator};
 
 /// Runs the simulated cell in real time.
 #[derive(Debug, Parser)]
@@ -170,6 +172,7 @@ fn main() -> anyhow::Result<()> {
     );
 
     let interval_nanos = (args.interval_s * 1e9) as u64;
+    let ready_wait_max_nanos = (READY_WAIT_MAX_S * 1e9) as u64;
     let mut next_release = start_nanos + (args.first_release_s * 1e9) as u64;
     let mut begun = 0_u64;
     let mut generator_done = false;
@@ -246,11 +249,22 @@ fn main() -> anyhow::Result<()> {
             cell.drain_mocap().for_each(drop);
         }
 
-        // The next throw goes to the cell shortly before its release.
-        if !generator_done && tick + SCHEDULE_AHEAD_NANOS >= next_release {
+        // The next throw goes to the cell shortly before its release, once the arm has settled
+        // in its ready pose: the thrower waits for it, up to READY_WAIT_MAX_S past the schedule.
+        let ready = cell.emulator().arm().is_settled_in_ready_pose()
+            || tick + SCHEDULE_AHEAD_NANOS >= next_release + ready_wait_max_nanos;
+        if !generator_done && tick + SCHEDULE_AHEAD_NANOS >= next_release && ready {
             match throws.try_recv() {
                 Ok(throw) => {
-                    let release = next_release.max(tick + step_nanos);
+                    let release = next_release.max(tick + SCHEDULE_AHEAD_NANOS);
+                    if release > next_release + step_nanos {
+                        tracing::info!(
+                            throw = throw.index,
+                            waited_s = (release - next_release) as f64 * 1e-9,
+                            settled = cell.emulator().arm().is_settled_in_ready_pose(),
+                            "the thrower waited for the arm"
+                        );
+                    }
                     tracing::info!(throw = throw.index, class = ?throw.class, "scheduled");
                     cell.begin_prepared_throw(throw, release)?;
                     next_release = release + interval_nanos;

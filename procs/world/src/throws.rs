@@ -23,6 +23,11 @@ use rand_chacha::rand_core::SeedableRng;
 use rand_distr::{Distribution, StandardUniform};
 use thiserror::Error;
 
+/// Longest a thrower waits past a throw's scheduled release for the arm to settle in its ready
+/// pose (s), as a person throwing waits for the robot: after it the throw goes anyway, since an
+/// arm that drove off may not come back.
+pub const READY_WAIT_MAX_S: f64 = 3.0;
+
 /// Draws tried per throw before giving up.
 pub const MAX_ATTEMPTS: usize = 8;
 

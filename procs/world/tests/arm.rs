@@ -171,3 +171,23 @@ fn bad_configurations_and_steps_are_refused() {
     assert!(sut.advance(f64::NAN).is_err());
     assert!(sut.advance(-1.0).is_err());
 }
+
+#[test]
+fn the_arm_is_settled_in_its_ready_pose_only_back_there_and_slow() {
+    let ready = JointVector::from([0.1, 0.8, -0.5, 0.0, -0.3, 0.0, 0.2]);
+    let mut sut = arm(1, ready);
+    assert!(sut.is_settled_in_ready_pose(), "starts there, at rest");
+    // Away on axis 2, then commanded back: settled only once the servo has brought it home.
+    let mut away = ready;
+    away[1] += 0.3;
+    run(&mut sut, JointTarget::hold(away), 500, 1);
+    assert!(!sut.is_settled_in_ready_pose(), "0.3 rad away");
+    let back = run(&mut sut, JointTarget::hold(ready), 3, 1);
+    assert!(
+        !sut.is_settled_in_ready_pose(),
+        "moving back: {:?}",
+        back.last()
+    );
+    run(&mut sut, JointTarget::hold(ready), 1000, 1);
+    assert!(sut.is_settled_in_ready_pose(), "back at rest");
+}

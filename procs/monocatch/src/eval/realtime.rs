@@ -26,7 +26,7 @@ use shared_types::messages::{CellEvent, CellTruth, Stage, ThrowOutcome};
 use shared_types::services::{CELL_EVENTS, TRUTH};
 use supervisor::control::{Request, Response, request};
 use world::cell::CellConfig;
-use world::{Scenario, ThrowClass, ThrowGenerator};
+use world::{READY_WAIT_MAX_S, Scenario, ThrowClass, ThrowGenerator};
 
 use super::lockstep::{
     AFTER_OUTCOME_NANOS, CatchPointSample, DetectionTiming, PATH_EVERY_NANOS, ThrowRecord,
@@ -251,7 +251,10 @@ fn run_series(
     let mut done = 0;
     let deadline = Instant::now()
         + Duration::from_secs_f64(
-            FIRST_RELEASE_S + throws.len() as f64 * options.interval_s + SERIES_GRACE_S,
+            // The thrower may wait for the arm before each release.
+            FIRST_RELEASE_S
+                + throws.len() as f64 * (options.interval_s + READY_WAIT_MAX_S)
+                + SERIES_GRACE_S,
         );
     let grasp_offset_m = CellConfig::default().gripper.grasp_offset_m;
     loop {
