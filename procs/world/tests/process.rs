@@ -10,7 +10,7 @@ use shared_types::c4g::AxisMode;
 use shared_types::kinematics::JointVector;
 use std::io::Read;
 use std::net::UdpSocket;
-use std::process::{Command, Stdio};
+use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::Duration;
 use world::arm::JointTarget;
 
@@ -39,25 +39,14 @@ fn the_world_completes_the_handshake_with_a_udp_peer_and_stops_on_sigterm() {
     let mut cyclic = 0;
     while cyclic < 100 {
         let Ok((len, from)) = pc.recv_from(&mut buffer) else {
-            let _ = child.kill();
-            let _ = child.wait();
-            let mut log = String::new();
-            let _ = child.stderr.take().map(|mut e| e.read_to_string(&mut log));
+            let (_, log) = stop(&mut child);
             panic!("no packet from the world after {cyclic} cyclic ones: {log}");
         };
         let reply = peer.answer(&buffer[..len], None);
         pc.send_to(&reply, from).unwrap();
         cyclic += usize::from(!peer.modes.is_empty());
     }
-    kill(Pid::from_raw(child.id() as i32), Signal::SIGTERM).unwrap();
-    let status = child.wait().unwrap();
-    let mut log = String::new();
-    child
-        .stderr
-        .take()
-        .unwrap()
-        .read_to_string(&mut log)
-        .unwrap();
+    let (status, log) = stop(&mut child);
     assert!(status.success(), "{status}: {log}");
     assert!(log.contains("C4G counters"), "{log}");
     assert!(peer.measured.is_some());
@@ -112,7 +101,6 @@ fn the_thrower_waits_for_the_arm_to_settle_in_its_ready_pose() {
     let mut cyclic = 0_u32;
     while cyclic < 2000 {
         let Ok((len, from)) = pc.recv_from(&mut buffer) else {
-            let _ = child.kill();
             break;
         };
         let target = peer.measured.is_some().then(|| {
@@ -126,15 +114,8 @@ fn the_thrower_waits_for_the_arm_to_settle_in_its_ready_pose() {
         pc.send_to(&reply, from).unwrap();
         cyclic += u32::from(peer.modes.contains(&AxisMode::AbsolutePosition));
     }
-    kill(Pid::from_raw(child.id() as i32), Signal::SIGTERM).unwrap();
-    let _ = child.wait().unwrap();
-    let mut log = String::new();
-    child
-        .stderr
-        .take()
-        .unwrap()
-        .read_to_string(&mut log)
-        .unwrap();
+    let (_, log) = stop(&mut child);
+    assert_eq!(cyclic, 2000, "the exchange ended early: {log}");
     // Released once back, at least a second past its schedule, not at the longest wait.
     let waited = log
         .lines()
@@ -149,4 +130,16 @@ fn the_thrower_waits_for_the_arm_to_settle_in_its_ready_pose() {
         .unwrap_or_else(|| panic!("no wait in {waited}"));
     assert!(waited_s >= 1.0, "{waited}");
     assert!(log.contains("released"), "{log}");
+}
+
+/// SIGTERM to the world, then its exit status and everything it logged.
+fn stop(child: &mut Child) -> (ExitStatus, String) {
+    // Already gone, it has nothing to stop.
+    let _ = kill(Pid::from_raw(child.id() as i32), Signal::SIGTERM);
+    let status = child.wait().unwrap();
+    let mut log = String::new();
+    if let Some(mut stderr) = child.stderr.take() {
+        let _ = stderr.read_to_string(&mut log);
+    }
+    (status, log)
 }
