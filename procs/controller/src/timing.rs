@@ -49,7 +49,8 @@ impl CycleStats {
         self.compute.saturating_record(nanos.clamp(1, MAX_NANOS));
     }
 
-    /// Records the time from a packet's arrival at the socket to the reply's send (ns).
+    /// Records the time from a packet's arrival at the socket to handing its reply to the
+    /// kernel's send (ns).
     pub fn record_reply(&mut self, nanos: u64) {
         self.reply.saturating_record(nanos.clamp(1, MAX_NANOS));
     }

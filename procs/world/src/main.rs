@@ -251,9 +251,11 @@ fn main() -> anyhow::Result<()> {
 
         // The next throw goes to the cell shortly before its release, once the arm has settled
         // in its ready pose: the thrower waits for it, up to READY_WAIT_MAX_S past the schedule.
-        let ready = cell.emulator().arm().is_settled_in_ready_pose()
-            || tick + SCHEDULE_AHEAD_NANOS >= next_release + ready_wait_max_nanos;
-        if !generator_done && tick + SCHEDULE_AHEAD_NANOS >= next_release && ready {
+        let due = !generator_done && tick + SCHEDULE_AHEAD_NANOS >= next_release;
+        if due
+            && (cell.emulator().arm().is_settled_in_ready_pose()
+                || tick + SCHEDULE_AHEAD_NANOS >= next_release + ready_wait_max_nanos)
+        {
             match throws.try_recv() {
                 Ok(throw) => {
                     let release = next_release.max(tick + SCHEDULE_AHEAD_NANOS);
