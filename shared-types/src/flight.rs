@@ -15,17 +15,25 @@
 //! centre with a floor point `p_f = [0 γ 0]ᵀ`; its γ is this contact height.
 //!
 //! **Axes.** World frame, z up, gravity `(0, 0, −g)`; the thrower stands towards +x, so a throw
-//! travels along −x and the track (the initial baseline) runs along y. The paper has gravity along
-//! its y and calibrated `K_b = diag(0.2, −0.785, 0.55)` in its (x, y, z). Its vertical −0.785 is
-//! our z. Of its two horizontal gains we put **0.55 along the throw (our x)** and **0.2 across it
-//! (our y)**, so our default is `K_b = diag(0.55, 0.2, −0.785)`. Reason: a ball skidding on the
-//! floor keeps a fraction of its tangential speed set by friction and its moment of inertia
-//! (5/7 ≈ 0.71 for a solid sphere, 3/5 = 0.6 for a shell, less with slip losses), and 0.55 is that
-//! kind of value; a gain of 0.2 along the throw would stop a bounced ball almost dead, which the
-//! paper's bouncing catches (Fig. 13b, 14a) contradict. Across the throw the incoming velocity is
-//! small in every calibration throw, so that gain is the poorly excited one, and 0.2 is where it
-//! landed. The gains are configured in world axes ([`FlightConfig::bounce_gain`]), so a cell that
-//! throws along another axis, or a bounce calibration, sets them directly.
+//! travels along −x and the track (the initial baseline) runs along y. The gains are configured
+//! in world axes ([`FlightConfig::bounce_gain`]), so a cell that throws along another axis sets
+//! them directly.
+//!
+//! **The bounce defaults are a calibration of the simulated cell's floor**, made as the paper
+//! made its own (VIII-A: eq. 13 fitted on 20 motion-capture trajectories):
+//! `monocatch calibrate-bounce --without-offset` on the cell's 250 Hz ground-truth log of the
+//! first 40 bouncing throws of the default scenario (`monocatch-world --class bouncing
+//! --throws 40 --truth-log FILE`) gives `K_b = diag(0.546, 0.520, −0.791)`, `b_b = 0` and
+//! `κ = 0.412`. The bounces scatter about it by 0.15, 0.11 and 0.13 m/s RMS per axis (spin and
+//! friction differ from ball to ball), and over the 0.4 s after a bounce the flight from the
+//! observed `v_out` keeps within 0.4 cm RMS of the logged one with the topspin, 3.1 cm without.
+//! The paper's floor gave `diag(0.2, −0.785, 0.55)` in its axes (gravity along its y). Its
+//! vertical gain is ours; the cell's ball keeps about 0.55 of its tangential speed both along
+//! and across the throw, as a ball skidding on an even floor does (5/7 ≈ 0.71 for a solid
+//! sphere rolling off, less with slip). With an offset `b_b` fitted too, the first bounces are
+//! matched as well (`b_b,z` 0.70 m/s with `K_b,zz` −0.65, the restitution falling with impact
+//! speed), but a slow impact is then sent up at 0.7 m/s: the lockstep campaign lost 4 of 30
+//! rolling throws with it, whose balls touch the floor gently.
 //!
 //! **Air drag.** Eq. 12 as printed has `c_w·π·d_b²·ρ_a / (2·m_b)`, which is the usual
 //! `½·ρ_a·c_w·A/m_b` only if `d_b` is the radius (`A = π·d_b²`). With the diameter the drag would
@@ -37,9 +45,16 @@
 //! across its path, and for the slow spins of a throw `C_L ≈ c_L·S` with the spin ratio
 //! `S = r·‖ω⊥‖/‖ṗ‖`. Together: the acceleration `m·(ω × ṗ)`, linear in both, with
 //! `m = c_L·ρ_a·π·d_b³ / (16·m_b)` ([`FlightConfig::lift_slope`] is `c_L`). The spin is part of
-//! the state ([`BallState::spin_rad_s`]) and constant in flight; a bounce's friction changes it in
-//! ways eq. 13 does not describe, so the model forgets it at an impact. A state launched without
-//! spin follows the paper's eq. 12 exactly.
+//! the state ([`BallState::spin_rad_s`]) and constant in flight. A state launched without spin
+//! follows the paper's eq. 12 exactly until its first bounce.
+//!
+//! **Topspin after a bounce** (beyond the paper). The floor's friction sets a bounced ball
+//! spinning forwards, about `ẑ × v_out`, at about its rolling rate `‖v_out‖/r` whatever it
+//! spun before; the lift of that topspin pulls the rising ball down and back, by decimetres over
+//! the 0.3–0.5 s to a catch after the bounce. So at an impact the model replaces the spin by
+//! `ω_out = κ·(ẑ × v_out)/r` ([`FlightConfig::bounce_topspin_gain`] is `κ`). `κ` is an
+//! effective gain, fitted with `K_b`: the linear lift above overstates the lift of a fast spin,
+//! which saturates, so `κ` comes out below the true `ω·r/‖v_out‖`.
 //!
 //! **Landing.** A bounce that sends the ball up slower than [`FlightConfig::landing_speed_mps`]
 //! leaves it on the floor ([`FlightPhase::Grounded`]): it then slides along the floor under drag
@@ -69,8 +84,9 @@ use serde::{Deserialize, Serialize};
 
 /// The ball, the air and the floor (eq. 12 and 13 of the paper).
 ///
-/// The defaults are the paper's (VIII-A): an 8.5 cm, 32 g ball, `c_w = 0.45`, `ρ_a = 1.293 kg/m³`,
-/// `K_b` mapped to our axes as the module documentation explains, `b_b = 0`.
+/// The defaults are the paper's ball and air (VIII-A): an 8.5 cm, 32 g ball, `c_w = 0.45`,
+/// `ρ_a = 1.293 kg/m³`; the bounce (`K_b`, `b_b = 0`, `κ`) is the simulated cell's floor as
+/// calibrated in the module documentation.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct FlightConfig {
@@ -89,8 +105,12 @@ pub struct FlightConfig {
     /// Diagonal of `K_b` in world axes (x, y, z), eq. 13. The z gain must be negative: a bounce
     /// reverses the vertical velocity.
     pub bounce_gain: [f64; 3],
-    /// `b_b` in world axes (m/s), eq. 13. The paper found it negligible.
+    /// `b_b` in world axes (m/s), eq. 13. The paper found it negligible; the default is zero
+    /// (module docs).
     pub bounce_offset_mps: [f64; 3],
+    /// `κ` of the topspin a bounce leaves, `ω_out = κ·(ẑ × v_out)/r` (module docs); 0 leaves
+    /// the ball without spin after a bounce.
+    pub bounce_topspin_gain: f64,
     /// A bounce leaving the floor slower than this (m/s) lands the ball instead (it slides on).
     pub landing_speed_mps: f64,
     /// Slope `c_L` of the lift coefficient against the spin ratio (spin lift, module docs);
@@ -112,8 +132,9 @@ impl Default for FlightConfig {
             air_density_kg_m3: 1.293,
             gravity_mps2: 9.81,
             floor_height_m: 0.0,
-            bounce_gain: [0.55, 0.2, -0.785],
+            bounce_gain: [0.546, 0.520, -0.791],
             bounce_offset_mps: [0.0, 0.0, 0.0],
+            bounce_topspin_gain: 0.412,
             landing_speed_mps: 0.15,
             lift_slope: 1.0,
             max_step_secs: 0.01,
@@ -182,7 +203,8 @@ pub struct BallState {
     pub bounces: u32,
     /// Time of the latest floor impact (s since `t₀`), if any.
     pub last_impact_secs: Option<f64>,
-    /// Spin `ω`, world frame (rad/s): the lift's, constant in flight, zero after a bounce.
+    /// Spin `ω`, world frame (rad/s): the lift's, constant in flight, the topspin of
+    /// [`BallisticModel::topspin_after_bounce`] after a bounce.
     pub spin_rad_s: Vector3<f64>,
     /// This ball's departure from eq. 13 at its next floor impact (m/s, world): added to
     /// `K_b·v_in + b_b` there, then zero. Zero unless estimated: spin and the floor make each
@@ -291,6 +313,8 @@ pub struct BallisticModel {
     contact_height_m: f64,
     bounce_gain: Vector3<f64>,
     bounce_offset_mps: Vector3<f64>,
+    /// `κ/r` (1/m): the topspin a bounce leaves per m/s of `ẑ × v_out`.
+    topspin_per_m: f64,
     landing_speed_mps: f64,
     max_step_secs: f64,
 }
@@ -347,6 +371,7 @@ impl BallisticModel {
         let landing = non_negative("landing_speed_mps", config.landing_speed_mps)?;
         let step = positive("max_step_secs", config.max_step_secs)?;
         let lift = non_negative("lift_slope", config.lift_slope)?;
+        let topspin = non_negative("bounce_topspin_gain", config.bounce_topspin_gain)?;
         Ok(Self {
             gravity: Vector3::new(0.0, 0.0, -g),
             // ½·ρ_a·c_w·(π·d_b²/4) / m_b, see the module documentation.
@@ -355,6 +380,7 @@ impl BallisticModel {
             contact_height_m: floor + 0.5 * diameter,
             bounce_gain: Vector3::from(config.bounce_gain),
             bounce_offset_mps: Vector3::from(config.bounce_offset_mps),
+            topspin_per_m: topspin / (0.5 * diameter),
             landing_speed_mps: landing,
             max_step_secs: step,
         })
@@ -398,6 +424,11 @@ impl BallisticModel {
     /// Eq. 13: `v_out = K_b·v_in + b_b`.
     pub fn bounce(&self, velocity_in: &Vector3<f64>) -> Vector3<f64> {
         self.bounce_gain.component_mul(velocity_in) + self.bounce_offset_mps
+    }
+
+    /// The spin a bounce leaving at `velocity_out` leaves: `κ·(ẑ × v_out)/r` (module docs).
+    pub fn topspin_after_bounce(&self, velocity_out: &Vector3<f64>) -> Vector3<f64> {
+        Vector3::z().cross(velocity_out) * self.topspin_per_m
     }
 
     /// Integrates `state` over `(state.time_secs, until_secs]` (eq. 12), bouncing on the floor
@@ -477,11 +508,12 @@ impl BallisticModel {
             bounces_here += 1;
             state.bounces += 1;
             state.last_impact_secs = Some(state.time_secs + tau);
-            state.spin_rad_s = Vector3::zeros();
             if velocity.z <= self.landing_speed_mps || bounces_here >= MAX_BOUNCES_PER_STEP {
                 velocity.z = 0.0;
                 state.phase = FlightPhase::Grounded;
             }
+            // A landed ball lifts nothing (drag alone on the floor): its spin is moot.
+            state.spin_rad_s = self.topspin_after_bounce(&velocity);
             state.position = position;
             state.velocity = velocity;
             // The remainder of the step, from the impact.

@@ -8,9 +8,11 @@ use shared_types::flight::{
     drag_free_position, drag_free_velocity,
 };
 
+/// Eq. 9 and 13 alone: no drag, and no topspin after a bounce.
 fn drag_free_config() -> FlightConfig {
     FlightConfig {
         drag_coefficient: 0.0,
+        bounce_topspin_gain: 0.0,
         ..FlightConfig::default()
     }
 }
@@ -234,12 +236,64 @@ fn a_bounce_slower_than_the_landing_speed_leaves_the_ball_sliding_on_the_floor()
     // Without drag the horizontal velocity after the bounce is K_b·v_in, then constant.
     let t_impact = (2.0 * 0.001 / 9.81_f64).sqrt();
     assert_relative_eq!(state.last_impact_secs.unwrap(), t_impact, epsilon = 1e-12);
-    let vx_out = 0.55 * -2.0;
+    let vx_out = drag_free_config().bounce_gain[0] * -2.0;
     assert_relative_eq!(state.velocity.x, vx_out, epsilon = 1e-12);
     assert_relative_eq!(
         state.position.x,
         1.0 - 2.0 * t_impact + vx_out * (0.5 - t_impact),
         epsilon = 1e-10
+    );
+}
+
+#[test]
+fn a_bounce_leaves_the_ball_with_topspin_whose_lift_turns_its_velocity_about_the_spin() {
+    // Without drag, a ball leaving the floor along x with ω = κ·(ẑ × v_out)/r = ω_y·ŷ feels
+    // m·(ω × v) = Ω·(v_z, 0, −v_x), Ω = m·ω_y: with u = v_x + i·v_z, u̇ = −iΩ·u − i·g, so
+    // u(t) = −g/Ω + (u₀ + g/Ω)·e^(−iΩt), and the position is its integral.
+    let config = FlightConfig {
+        drag_coefficient: 0.0,
+        ..FlightConfig::default()
+    };
+    let model = BallisticModel::new(&config).unwrap();
+    let g = -model.gravity().z;
+    let p0 = Point3::new(3.0, 0.0, 0.8);
+    let v0 = Vector3::new(-6.0, 0.0, -1.0);
+    let dz = p0.z - model.contact_height_m();
+    let t_impact = (v0.z + (v0.z * v0.z + 2.0 * g * dz).sqrt()) / g;
+    let p_impact = drag_free_position(&p0, &v0, &model.gravity(), t_impact);
+    let v_in = drag_free_velocity(&v0, &model.gravity(), t_impact);
+    let v_out = Vector3::from(config.bounce_gain).component_mul(&v_in);
+    let spin_y = config.bounce_topspin_gain * v_out.x / (0.5 * config.ball_diameter_m);
+    let omega = model.lift_per_rad() * spin_y;
+    let (a_r, a_i) = (v_out.x + g / omega, v_out.z);
+
+    let mut state = BallState::launch(p0, v0);
+    model.advance(&mut state, t_impact + 1e-6).unwrap();
+    assert_eq!(state.bounces, 1);
+    assert_relative_eq!(
+        state.spin_rad_s,
+        Vector3::new(0.0, spin_y, 0.0),
+        epsilon = 1e-9
+    );
+    assert!(spin_y < -25.0, "topspin {spin_y} rad/s");
+    for k in 1..=40 {
+        let t = t_impact + k as f64 * 0.01;
+        model.advance(&mut state, t).unwrap();
+        let theta = omega * (t - t_impact);
+        let expected = Point3::new(
+            p_impact.x - g / omega * (t - t_impact)
+                + (a_r * theta.sin() + a_i * (1.0 - theta.cos())) / omega,
+            p_impact.y,
+            p_impact.z + (a_i * theta.sin() - a_r * (1.0 - theta.cos())) / omega,
+        );
+        assert_relative_eq!(state.position, expected, epsilon = 1e-9);
+    }
+    // The lift pulled the rising ball down: below the parabola after 0.4 s by centimetres.
+    let parabola = drag_free_position(&p_impact, &v_out, &model.gravity(), 0.4);
+    assert!(
+        parabola.z - state.position.z > 0.03,
+        "{} m below",
+        parabola.z - state.position.z
     );
 }
 

@@ -1,8 +1,10 @@
-//! The bounce calibration recovers a known `K_b`, `b_b` from 250 Hz ground-truth logs of
-//! bouncing throws generated with them (eq. 12 with drag between the bounces, eq. 13 at them),
-//! and refuses logs it cannot read.
+//! The bounce calibration recovers a known `K_b`, `b_b` and topspin gain `κ` from 250 Hz
+//! ground-truth logs of bouncing throws generated with them (eq. 12 with drag between the
+//! bounces, eq. 13 at them and the topspin's lift after them), and refuses logs it cannot read.
 
-use estimator::calibrate::{FitError, LOG_HEADER, LogError, find_bounces, fit_bounce, parse_log};
+use estimator::calibrate::{
+    BounceFit, FitError, LOG_HEADER, LogError, find_bounces, fit_bounce, parse_log,
+};
 use nalgebra::{Point3, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -10,13 +12,16 @@ use shared_types::flight::{BallState, BallisticModel, FlightConfig, FlightPhase}
 
 const GAIN: [f64; 3] = [0.62, 0.35, -0.72];
 const OFFSET_MPS: [f64; 3] = [0.04, -0.03, 0.12];
+const TOPSPIN_GAIN: f64 = 0.7;
 const RATE_HZ: f64 = 250.0;
 
-/// A log of `throws` bouncing throws, as the simulated cell writes it.
-fn log(throws: u64, seed: u64) -> String {
+/// A log of `throws` bouncing throws, as the simulated cell writes it, with the bounce offset
+/// `offset_mps`.
+fn log(throws: u64, seed: u64, offset_mps: [f64; 3]) -> String {
     let model = BallisticModel::new(&FlightConfig {
         bounce_gain: GAIN,
-        bounce_offset_mps: OFFSET_MPS,
+        bounce_offset_mps: offset_mps,
+        bounce_topspin_gain: TOPSPIN_GAIN,
         ..FlightConfig::default()
     })
     .unwrap();
@@ -59,12 +64,8 @@ fn log(throws: u64, seed: u64) -> String {
     text
 }
 
-#[test]
-fn the_fit_recovers_the_bounce_gain_and_offset_the_logs_were_made_with() {
-    let samples = parse_log(&log(20, 9)).unwrap();
-    let bounces = find_bounces(&samples, 12);
-    assert!(bounces.len() >= 20, "only {} bounces found", bounces.len());
-    let fit = fit_bounce(&bounces).unwrap();
+/// Asserts `fit` found the logs' `K_b`, `b_b = offset_mps` and `κ`.
+fn assert_recovered(fit: &BounceFit, offset_mps: [f64; 3]) {
     eprintln!("{fit:?}");
     for axis in 0..3 {
         assert!(
@@ -74,12 +75,48 @@ fn the_fit_recovers_the_bounce_gain_and_offset_the_logs_were_made_with() {
             GAIN[axis]
         );
         assert!(
-            (fit.offset_mps[axis] - OFFSET_MPS[axis]).abs() < 0.002,
+            (fit.offset_mps[axis] - offset_mps[axis]).abs() < 0.002,
             "b_b[{axis}] = {} instead of {}",
             fit.offset_mps[axis],
-            OFFSET_MPS[axis]
+            offset_mps[axis]
         );
     }
+    assert!(
+        (fit.topspin_gain - TOPSPIN_GAIN).abs() < 0.01,
+        "κ = {} instead of {TOPSPIN_GAIN}",
+        fit.topspin_gain
+    );
+    // The topspin's lift is what the flight after the bounces shows.
+    assert!(fit.after_bounce_rms_m < 1e-3, "{fit:?}");
+    assert!(fit.after_bounce_rms_without_topspin_m > 0.01, "{fit:?}");
+}
+
+#[test]
+fn the_fit_recovers_the_bounce_gain_offset_and_topspin_the_logs_were_made_with() {
+    let samples = parse_log(&log(20, 9, OFFSET_MPS)).unwrap();
+    let bounces = find_bounces(&samples, 12);
+    // One bounce per throw, the first: every throw here bounces clear of the log's ends.
+    assert_eq!(bounces.len(), 20);
+    assert!(bounces.iter().all(|b| b.after.len() >= 50), "{bounces:?}");
+    assert_recovered(
+        &fit_bounce(&bounces, &FlightConfig::default(), true).unwrap(),
+        OFFSET_MPS,
+    );
+}
+
+#[test]
+fn without_the_offset_the_fit_recovers_the_gain_of_logs_made_without_one() {
+    let samples = parse_log(&log(20, 5, [0.0; 3])).unwrap();
+    let bounces = find_bounces(&samples, 12);
+    let fit = fit_bounce(&bounces, &FlightConfig::default(), false).unwrap();
+    assert_recovered(&fit, [0.0; 3]);
+    // On logs made with an offset, the fit through the origin leaves a larger residual.
+    let with_offset = find_bounces(&parse_log(&log(20, 5, OFFSET_MPS)).unwrap(), 12);
+    let through_origin = fit_bounce(&with_offset, &FlightConfig::default(), false).unwrap();
+    assert!(
+        through_origin.residual_rms_mps[2] > 10.0 * fit.residual_rms_mps[2],
+        "{through_origin:?} against {fit:?}"
+    );
 }
 
 #[test]
@@ -114,10 +151,10 @@ fn a_log_cut_off_in_its_last_line_keeps_its_complete_lines() {
 
 #[test]
 fn a_single_bounce_is_not_enough_to_fit() {
-    let samples = parse_log(&log(20, 9)).unwrap();
+    let samples = parse_log(&log(20, 9, OFFSET_MPS)).unwrap();
     let bounces = find_bounces(&samples, 12);
     assert_eq!(
-        fit_bounce(&bounces[..1]),
+        fit_bounce(&bounces[..1], &FlightConfig::default(), true),
         Err(FitError::TooFewBounces { found: 1 })
     );
 }
