@@ -1,5 +1,6 @@
 //! Scenario throws: determinism and the behaviour each kind of throw promises.
 
+use nalgebra::Vector3;
 use world::{BallEventKind, Phase, Scenario, Throw, ThrowClass, ThrowGenerator};
 
 const DEFAULT_TOML: &str = include_str!("../scenarios/default.toml");
@@ -236,4 +237,22 @@ fn no_single_linear_bounce_model_fits_every_throw() {
         rms_vertical > 0.05,
         "vertical residual only {rms_vertical} m/s"
     );
+}
+
+#[test]
+fn the_bouncing_throws_without_spin_bounce_once_with_no_spin_and_the_nominal_ball() {
+    let generator = generator(include_str!("../scenarios/bouncing-without-spin.toml"));
+    let nominal = Scenario::default().ball;
+    for i in 0..5 {
+        let throw = generator.throw(i).unwrap();
+        assert_eq!(throw.class, ThrowClass::Bouncing, "throw {i}");
+        assert_eq!(throw.release.spin_in_world, Vector3::zeros(), "throw {i}");
+        let contact = throw.physics.contact;
+        assert_eq!(contact.restitution, nominal.restitution.mean, "throw {i}");
+        assert_eq!(
+            contact.friction_coefficient, nominal.friction_coefficient.mean,
+            "throw {i}"
+        );
+        assert_eq!(throw.physics.mass_kg, nominal.mass_kg.mean, "throw {i}");
+    }
 }
