@@ -19,21 +19,26 @@
 //! in world axes ([`FlightConfig::bounce_gain`]), so a cell that throws along another axis sets
 //! them directly.
 //!
-//! **The bounce defaults are a calibration of the simulated cell's floor**, made as the paper
-//! made its own (VIII-A: eq. 13 fitted on 20 motion-capture trajectories):
-//! `monocatch calibrate-bounce --without-offset` on the cell's 250 Hz ground-truth log of the
-//! first 40 bouncing throws of the default scenario (`monocatch-world --class bouncing
-//! --throws 40 --truth-log FILE`) gives `K_b = diag(0.546, 0.520, −0.791)`, `b_b = 0` and
-//! `κ = 0.412`. The bounces scatter about it by 0.15, 0.11 and 0.13 m/s RMS per axis (spin and
-//! friction differ from ball to ball), and over the 0.4 s after a bounce the flight from the
-//! observed `v_out` keeps within 0.4 cm RMS of the logged one with the topspin, 3.1 cm without.
-//! The paper's floor gave `diag(0.2, −0.785, 0.55)` in its axes (gravity along its y). Its
-//! vertical gain is ours; the cell's ball keeps about 0.55 of its tangential speed both along
-//! and across the throw, as a ball skidding on an even floor does (5/7 ≈ 0.71 for a solid
-//! sphere rolling off, less with slip). With an offset `b_b` fitted too, the first bounces are
-//! matched as well (`b_b,z` 0.70 m/s with `K_b,zz` −0.65, the restitution falling with impact
-//! speed), but a slow impact is then sent up at 0.7 m/s: the lockstep campaign lost 4 of 30
-//! rolling throws with it, whose balls touch the floor gently.
+//! **Bounce defaults.** The paper calibrated `K_b = diag(0.2, −0.785, 0.55)` in its axes
+//! (gravity along its y). Its vertical −0.785 is our z. Of its two horizontal gains we put
+//! **0.55 along the throw (our x)** and **0.2 across it (our y)**: a ball skidding on the floor
+//! keeps a fraction of its tangential speed set by friction and its moment of inertia, and 0.55
+//! is that kind of value, while a gain of 0.2 along the throw would stop a bounced ball almost
+//! dead, which the paper's bouncing catches (Fig. 13b, 14a) contradict. `b_b = 0`.
+//!
+//! **Calibration on the simulated cell** (as the paper did on 20 motion-capture trajectories):
+//! `monocatch calibrate-bounce --without-offset` on the cell's 250 Hz ground truth of the first
+//! 40 bouncing throws of the default scenario (`monocatch-world --class bouncing --throws 40
+//! --truth-log FILE`) gives `K_b = diag(0.546, 0.520, −0.791)`, `b_b = 0` and `κ = 0.412`. The
+//! bounces scatter about it by 0.15, 0.11 and 0.13 m/s RMS per axis (spin and friction differ
+//! from ball to ball); over the 0.4 s after a bounce the flight from the observed `v_out` keeps
+//! within 0.4 cm RMS of the logged one with the topspin, 3.1 cm without. The default `κ` is that
+//! fit (it does not depend on `K_b`: it is fitted from each observed `v_out`). The default `K_b`
+//! stays the paper's: with the cell's, the real-time estimator took 58–99 ms (p99) instead of
+//! 15–18 ms per detection of a rolling throw (`monocatch eval --realtime --class rolling
+//! --throws 3`), falling a second behind the camera; why is not yet known. With an offset `b_b`
+//! fitted too, a slow impact is sent up at `b_b,z` = 0.7 m/s, which lost 4 of 30 rolling throws
+//! in lockstep.
 //!
 //! **Air drag.** Eq. 12 as printed has `c_w·π·d_b²·ρ_a / (2·m_b)`, which is the usual
 //! `½·ρ_a·c_w·A/m_b` only if `d_b` is the radius (`A = π·d_b²`). With the diameter the drag would
@@ -84,9 +89,9 @@ use serde::{Deserialize, Serialize};
 
 /// The ball, the air and the floor (eq. 12 and 13 of the paper).
 ///
-/// The defaults are the paper's ball and air (VIII-A): an 8.5 cm, 32 g ball, `c_w = 0.45`,
-/// `ρ_a = 1.293 kg/m³`; the bounce (`K_b`, `b_b = 0`, `κ`) is the simulated cell's floor as
-/// calibrated in the module documentation.
+/// The defaults are the paper's (VIII-A): an 8.5 cm, 32 g ball, `c_w = 0.45`, `ρ_a = 1.293 kg/m³`,
+/// `K_b` mapped to our axes as the module documentation explains, `b_b = 0`; and beyond the
+/// paper the topspin gain `κ` calibrated on the simulated cell.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct FlightConfig {
@@ -105,8 +110,7 @@ pub struct FlightConfig {
     /// Diagonal of `K_b` in world axes (x, y, z), eq. 13. The z gain must be negative: a bounce
     /// reverses the vertical velocity.
     pub bounce_gain: [f64; 3],
-    /// `b_b` in world axes (m/s), eq. 13. The paper found it negligible; the default is zero
-    /// (module docs).
+    /// `b_b` in world axes (m/s), eq. 13. The paper found it negligible.
     pub bounce_offset_mps: [f64; 3],
     /// `κ` of the topspin a bounce leaves, `ω_out = κ·(ẑ × v_out)/r` (module docs); 0 leaves
     /// the ball without spin after a bounce.
@@ -132,7 +136,7 @@ impl Default for FlightConfig {
             air_density_kg_m3: 1.293,
             gravity_mps2: 9.81,
             floor_height_m: 0.0,
-            bounce_gain: [0.546, 0.520, -0.791],
+            bounce_gain: [0.55, 0.2, -0.785],
             bounce_offset_mps: [0.0, 0.0, 0.0],
             bounce_topspin_gain: 0.412,
             landing_speed_mps: 0.15,

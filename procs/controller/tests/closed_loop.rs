@@ -160,8 +160,9 @@ fn flying(start_nanos: u64) -> Throw {
 
 /// A throw that bounces on the floor about 3.6 m out and is caught near the top of its rise,
 /// 1.42 m out, 0.3 s after the bounce. Even with these exact estimates the catch after a bounce
-/// is narrow in this loop: caught within 5 mm at 1.40–1.43 m out, but 1.4–5 cm off at most
-/// distances between 1.35 and 1.70 m, where the ball still rises at 0.6–1.2 m/s.
+/// is narrow in this loop: caught within 5 mm here, but 2.5 cm off at 1.55 m out, where the
+/// ball still rises at 0.8 m/s (and 1.4–5 cm off at most distances from 1.35 to 1.70 m with
+/// the cell's calibrated `K_b`).
 fn bouncing(start_nanos: u64) -> Throw {
     let model = model();
     let p0 = Vector3::new(6.5, 0.3, 1.4);
