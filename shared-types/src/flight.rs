@@ -54,12 +54,13 @@
 //! follows the paper's eq. 12 exactly until its first bounce.
 //!
 //! **Topspin after a bounce** (beyond the paper). The floor's friction sets a bounced ball
-//! spinning forwards, about `ẑ × v_out`, at about its rolling rate `‖v_out‖/r` whatever it
-//! spun before; the lift of that topspin pulls the rising ball down and back, by decimetres over
-//! the 0.3–0.5 s to a catch after the bounce. So at an impact the model replaces the spin by
-//! `ω_out = κ·(ẑ × v_out)/r` ([`FlightConfig::bounce_topspin_gain`] is `κ`). `κ` is an
-//! effective gain, fitted with `K_b`: the linear lift above overstates the lift of a fast spin,
-//! which saturates, so `κ` comes out below the true `ω·r/‖v_out‖`.
+//! spinning forwards, about `ẑ × v_out`, at about its rolling rate `‖v_out‖/r` (1.26 times it
+//! for the simulated cell's ball thrown without spin); the lift of that topspin pulls the rising
+//! ball down and back, by centimetres over the 0.3–0.5 s to a catch after the bounce. So at an
+//! impact the model replaces the spin by `ω_out = κ·(ẑ × v_out)/r`
+//! ([`FlightConfig::bounce_topspin_gain`] is `κ`). `κ` is an effective gain, fitted on observed
+//! flights (below): the linear lift above overstates the lift of a fast spin, which saturates,
+//! so `κ` comes out below the true `ω·r/‖v_out‖`.
 //!
 //! **Landing.** A bounce that sends the ball up slower than [`FlightConfig::landing_speed_mps`]
 //! leaves it on the floor ([`FlightPhase::Grounded`]): it then slides along the floor under drag

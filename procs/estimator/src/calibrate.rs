@@ -21,10 +21,9 @@
 //! least-squares line through the pairs `(v_in,i, v_out,i)`, or the line through the origin
 //! when `b_b` is held at zero: an offset fits the impacts of a catch as well, but a linear
 //! model with one sends a slow impact (a ball landing, or bowled onto the floor) up at `b_b`.
-//! Last, `κ` is the gain whose
-//! topspin lift, integrated with the ball's flight model from each impact at its observed
-//! `v_out`, puts the ball nearest its logged positions over the [`AFTER_BOUNCE_SECS`] after the
-//! bounce (a golden-section search: the cost is smooth in `κ`).
+//! Last, `κ` is the gain whose topspin lift, integrated with the ball's flight model from each
+//! impact at its observed `v_out`, puts the ball nearest its logged positions over the
+//! [`AFTER_BOUNCE_SECS`] after the bounce (a golden-section search: the cost is smooth in `κ`).
 
 use nalgebra::{Matrix2, Matrix3, Point3, Vector2, Vector3};
 use shared_types::flight::{BallState, BallisticModel, FlightConfig, FlightConfigError};
@@ -415,25 +414,34 @@ pub fn fit_bounce(
     }
     BallisticModel::new(flight)?;
     let rms = |gain: f64| after_bounce_rms_m(observations, flight, gain);
-    let (mut low, mut high) = TOPSPIN_GAIN_RANGE;
-    let ratio = 0.5 * (5f64.sqrt() - 1.0);
-    let (mut a, mut b) = (high - ratio * (high - low), low + ratio * (high - low));
-    let (mut cost_a, mut cost_b) = (rms(a), rms(b));
-    while high - low > 1e-4 {
-        if cost_a < cost_b {
-            (high, b, cost_b) = (b, a, cost_a);
-            a = high - ratio * (high - low);
-            cost_a = rms(a);
-        } else {
-            (low, a, cost_a) = (a, b, cost_b);
-            b = low + ratio * (high - low);
-            cost_b = rms(b);
-        }
-    }
-    fit.topspin_gain = 0.5 * (low + high);
+    fit.topspin_gain = golden_section_minimum(rms, TOPSPIN_GAIN_RANGE, 1e-4);
     fit.after_bounce_rms_m = rms(fit.topspin_gain);
     fit.after_bounce_rms_without_topspin_m = rms(0.0);
     Ok(fit)
+}
+
+/// The minimum of `cost` over `(low, high)`, to within `tolerance`, for a cost with one minimum
+/// there.
+fn golden_section_minimum(
+    cost: impl Fn(f64) -> f64,
+    (mut low, mut high): (f64, f64),
+    tolerance: f64,
+) -> f64 {
+    let ratio = 0.5 * (5f64.sqrt() - 1.0);
+    let (mut a, mut b) = (high - ratio * (high - low), low + ratio * (high - low));
+    let (mut cost_a, mut cost_b) = (cost(a), cost(b));
+    while high - low > tolerance {
+        if cost_a < cost_b {
+            (high, b, cost_b) = (b, a, cost_a);
+            a = high - ratio * (high - low);
+            cost_a = cost(a);
+        } else {
+            (low, a, cost_a) = (a, b, cost_b);
+            b = low + ratio * (high - low);
+            cost_b = cost(b);
+        }
+    }
+    0.5 * (low + high)
 }
 
 /// RMS distance between the logged flight after each bounce and the flight model's, with

@@ -240,7 +240,7 @@ fn no_single_linear_bounce_model_fits_every_throw() {
 }
 
 #[test]
-fn the_bouncing_throws_without_spin_bounce_once_with_no_spin_and_the_nominal_ball() {
+fn the_bouncing_throws_without_spin_are_thrown_spin_free_with_the_nominal_ball() {
     let generator = generator(include_str!("../scenarios/bouncing-without-spin.toml"));
     let nominal = Scenario::default().ball;
     for i in 0..5 {
