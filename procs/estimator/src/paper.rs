@@ -41,7 +41,10 @@ pub struct PaperConfig {
     /// Once the ball rolls and the flight residual is this many times the rolling residual, the
     /// flight model is refuted: its refinement pauses (the flight residual is still evaluated at
     /// the last flight estimate on every update) and the frame's time goes to the rolling fit.
-    /// Infinity keeps refining the flight always.
+    /// Infinity keeps refining the flight always. 3: on the simulated cell's rolling throws the
+    /// flight fit, a train of ever smaller bounces, stays 2.5–10 times the rolling residual, and
+    /// refining it took 10–75 ms per frame against a frame period of 7 ms; at 10 the real-time
+    /// estimator fell a second behind the camera.
     pub flight_refuted_ratio: f64,
     /// Beyond the paper: compute the covariance of `p₀`, `v₀` (`σ²·(JᵀJ)⁻¹`) and of the catch
     /// point after every solve. Off by default: it costs one Jacobian and twelve catch searches
@@ -59,7 +62,7 @@ impl Default for PaperConfig {
             rolling: RollingConfig::default(),
             catch: CatchConfig::default(),
             max_off_floor_fraction: 0.2,
-            flight_refuted_ratio: 10.0,
+            flight_refuted_ratio: 3.0,
             covariance: false,
         }
     }

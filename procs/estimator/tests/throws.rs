@@ -137,3 +137,64 @@ fn ten_percent_gross_outliers_leave_rolling_throws_within_bounds() {
     let outcome = run(Kind::Rolling, WITH_OUTLIERS, 600);
     assert_accurate(Kind::Rolling, &outcome, MotionClass::Rolling);
 }
+
+/// Over a rolling throw, how many updates after a rolling estimate left the flight launch
+/// exactly as it was, out of how many; and the catch-time error.
+fn flight_pauses(config: PaperConfig, seed: u64) -> (usize, usize, f64) {
+    let throw = throw(Kind::Rolling, seed);
+    let (ms, _) = measurements(&throw, throw.catch_secs - 0.15, CLEAN, seed);
+    let mut sut = PaperEstimator::new(config).unwrap();
+    let first = config.linear.min_measurements;
+    sut.extend(&ms[..first], ms[first - 1].time_secs).unwrap();
+    let (mut paused, mut updates) = (0, 0);
+    for chunk in ms[first..].chunks(FRAMES_PER_SOLVE) {
+        let before = *sut.estimate().expect("an estimate after the linear start");
+        sut.extend(chunk, chunk.last().unwrap().time_secs + 0.004)
+            .unwrap();
+        let after = sut.estimate().unwrap();
+        if before.motion == MotionClass::Rolling {
+            updates += 1;
+            paused += usize::from(
+                after.p0_in_world == before.p0_in_world && after.v0_in_world == before.v0_in_world,
+            );
+        }
+    }
+    let predicted = sut.predict(throw.catch_secs).unwrap().position_in_world;
+    (
+        paused,
+        updates,
+        (predicted - throw.position(throw.catch_secs)).norm(),
+    )
+}
+
+/// Once a ball rolls, its flight fit is refuted and no longer refined (the frames' time goes to
+/// the rolling fit), and the rolling catch still meets the truth.
+#[test]
+fn a_rolling_ball_refutes_the_flight_model_and_keeps_its_catch() {
+    for seed in 300..305 {
+        let (paused, updates, error_m) = flight_pauses(PaperConfig::default(), seed);
+        let always = PaperConfig {
+            flight_refuted_ratio: f64::INFINITY,
+            ..PaperConfig::default()
+        };
+        let (paused_always, updates_always, error_always_m) = flight_pauses(always, seed);
+        eprintln!(
+            "seed {seed}: flight launch unchanged in {paused} of {updates} rolling updates \
+             ({paused_always} of {updates_always} refining always), catch error {:.2} mm \
+             ({:.2} mm refining always)",
+            error_m * 1e3,
+            error_always_m * 1e3
+        );
+        assert!(updates > 10, "seed {seed}: {updates} rolling updates");
+        assert!(
+            4 * paused >= 3 * updates,
+            "seed {seed}: the flight refinement went on in {} of {updates}",
+            updates - paused
+        );
+        assert!(
+            paused_always < updates_always,
+            "seed {seed}: refining always never moved the flight launch"
+        );
+        assert!(error_m <= 0.01, "seed {seed}: {error_m} m off at the catch");
+    }
+}
