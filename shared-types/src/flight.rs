@@ -301,6 +301,16 @@ pub fn drag_free_velocity(
     v0 + gravity * time_secs
 }
 
+/// The floor contact that starts the arc through a point of the path: where the gripper of a
+/// catch after a bounce looks ([`BallisticModel::bounce_before`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Bounce {
+    /// Where the ball's centre is at the contact (m, world).
+    pub point: Vector3<f64>,
+    /// How long before the ball passes the point the contact is (s).
+    pub before_secs: f64,
+}
+
 /// Most RK4 steps one [`BallisticModel::advance`] takes (hours of flight at the default step), so
 /// that an absurd target time is refused rather than integrated for ever.
 pub const MAX_STEPS_PER_ADVANCE: u64 = 10_000_000;
@@ -404,6 +414,28 @@ impl BallisticModel {
     /// Height of the ball's centre when it touches the floor: `floor_height + d_b/2` (m).
     pub fn contact_height_m(&self) -> f64 {
         self.contact_height_m
+    }
+
+    /// The bounce of the arc that passes `point` with `velocity`: the arc followed back in
+    /// time, drag-free and spin-free, to where the ball's centre is at the contact height. The
+    /// estimator's catch selection and the controller both face it, so they take it from here.
+    /// Drag changes the last few tenths of a second of a 3–4 m/s arc by millimetres. `None`
+    /// when the point is not above the contact height or the inputs are not finite.
+    pub fn bounce_before(&self, point: &Vector3<f64>, velocity: &Vector3<f64>) -> Option<Bounce> {
+        let height = point.z - self.contact_height_m;
+        // Back in time τ: z(τ) = z − v_z·τ + g_z·τ²/2 = contact height, the positive root.
+        let half_g = -0.5 * self.gravity.z;
+        let discriminant = velocity.z * velocity.z + 4.0 * half_g * height;
+        if !(height > 0.0 && half_g > 0.0 && discriminant.is_finite()) {
+            return None;
+        }
+        let before_secs = (discriminant.sqrt() - velocity.z) / (2.0 * half_g);
+        let contact =
+            point - velocity * before_secs + self.gravity * (0.5 * before_secs * before_secs);
+        contact.iter().all(|v| v.is_finite()).then_some(Bounce {
+            point: contact,
+            before_secs,
+        })
     }
 
     /// The spin lift's factor `m = c_L·ρ_a·π·d_b³ / (16·m_b)` (module docs), m/rad.

@@ -378,3 +378,26 @@ fn config_reads_from_toml_and_refuses_unknown_keys_and_bad_values() {
         FlightConfigError::NotFinite { .. }
     ));
 }
+
+#[test]
+fn the_bounce_before_a_point_is_found_back_along_a_drag_free_arc() {
+    let model = BallisticModel::new(&FlightConfig {
+        drag_coefficient: 0.0,
+        ..FlightConfig::default()
+    })
+    .unwrap();
+    // Truth: an arc leaving the floor point at (2.4, 0.4) with (−3, 0.1, 3.5) m/s.
+    let contact = Point3::new(2.4, 0.4, model.contact_height_m());
+    let v_out = Vector3::new(-3.0, 0.1, 3.5);
+    for after in [0.1, 0.3, 0.5, 0.65] {
+        let at = drag_free_position(&contact, &v_out, &model.gravity(), after);
+        let velocity = drag_free_velocity(&v_out, &model.gravity(), after);
+        let sut = model.bounce_before(&at.coords, &velocity).unwrap();
+        assert_relative_eq!(sut.before_secs, after, epsilon = 1e-9);
+        assert_relative_eq!(sut.point, contact.coords, epsilon = 1e-9);
+    }
+    let on_floor = Vector3::new(1.0, 0.0, 0.5 * model.contact_height_m());
+    assert_eq!(model.bounce_before(&on_floor, &v_out), None);
+    let nan = Vector3::new(f64::NAN, 0.0, 1.0);
+    assert_eq!(model.bounce_before(&nan, &v_out), None);
+}

@@ -99,42 +99,6 @@ impl BallPredictor {
     }
 }
 
-/// The floor contact that starts the arc through a catch point.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Bounce {
-    /// Where the ball's centre is at the contact (m, world).
-    pub point: Vector3<f64>,
-    /// How long before the catch the contact is (s).
-    pub before_catch_secs: f64,
-}
-
-/// The bounce of the arc that passes `catch_point` with `velocity`: the arc followed back in
-/// time, drag-free, to where the ball's centre is at the model's contact height. Drag changes
-/// the last few tenths of a second of a 3–4 m/s arc by millimetres; the catch state, which the
-/// estimator predicted with its full model, carries the rest. `None` when the catch point is
-/// not above the contact height or the inputs are not finite.
-pub fn bounce_before_catch(
-    catch_point: &Vector3<f64>,
-    velocity: &Vector3<f64>,
-    model: &BallisticModel,
-) -> Option<Bounce> {
-    let gravity = model.gravity();
-    let height = catch_point.z - model.contact_height_m();
-    // Back in time τ: z(τ) = z× − v_z·τ + g_z·τ²/2 = contact height, the positive root.
-    let half_g = -0.5 * gravity.z;
-    let discriminant = velocity.z * velocity.z + 4.0 * half_g * height;
-    if !(height > 0.0 && half_g > 0.0 && discriminant.is_finite()) {
-        return None;
-    }
-    let before_catch_secs = (discriminant.sqrt() - velocity.z) / (2.0 * half_g);
-    let point = catch_point - velocity * before_catch_secs
-        + gravity * (0.5 * before_catch_secs * before_catch_secs);
-    point.iter().all(|v| v.is_finite()).then_some(Bounce {
-        point,
-        before_catch_secs,
-    })
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -169,29 +133,6 @@ mod tests {
         let back = sut.predict(10.1).unwrap();
         let expected = drag_free_position(&p0, &origin.v0, &model.gravity(), 0.1);
         assert_relative_eq!(back.position, expected.coords, epsilon = 1e-9);
-    }
-
-    #[test]
-    fn the_bounce_before_a_catch_is_found_back_along_a_drag_free_arc() {
-        let model = BallisticModel::new(&FlightConfig {
-            drag_coefficient: 0.0,
-            ..FlightConfig::default()
-        })
-        .unwrap();
-        // Truth: an arc leaving the floor point at (2.4, 0.4) with (−3, 0.1, 3.5) m/s.
-        let contact = Point3::new(2.4, 0.4, model.contact_height_m());
-        let v_out = Vector3::new(-3.0, 0.1, 3.5);
-        for after in [0.1, 0.3, 0.5, 0.65] {
-            let at = drag_free_position(&contact, &v_out, &model.gravity(), after);
-            let velocity = drag_free_velocity(&v_out, &model.gravity(), after);
-            let sut = bounce_before_catch(&at.coords, &velocity, &model).unwrap();
-            assert_relative_eq!(sut.before_catch_secs, after, epsilon = 1e-9);
-            assert_relative_eq!(sut.point, contact.coords, epsilon = 1e-9);
-        }
-        let on_floor = Vector3::new(1.0, 0.0, 0.5 * model.contact_height_m());
-        assert_eq!(bounce_before_catch(&on_floor, &v_out, &model), None);
-        let nan = Vector3::new(f64::NAN, 0.0, 1.0);
-        assert_eq!(bounce_before_catch(&nan, &v_out, &model), None);
     }
 
     #[test]

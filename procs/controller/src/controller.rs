@@ -26,7 +26,9 @@
 //! the direction the camera already looks in at the bounce, along which the ball then comes at
 //! it (22° off the tangent in the test) — and the path comes to rest at the catch pose by the
 //! bounce, leaving the arm's accelerations to the last alignment; after the bounce it comes to
-//! rest by the catch time. The gripper then meets the ball at rest: no follow-through.
+//! rest by the catch time. The gripper then meets the ball at rest: no follow-through. The
+//! estimator's catch selection judges a catch after a bounce by the same plan, with the same
+//! bounce ([`shared_types::flight::BallisticModel::bounce_before`]).
 //!
 //! **A sequence of throws.** Once `Done`, or stopped for any reason but a requested one, the arm
 //! rests for `return_after_secs` (holding a caught ball), then [`Phase::Returning`] brings it back
@@ -61,7 +63,7 @@
 //! feed-forward: the joints are commanded within `joint_acceleration_share` of their limits and
 //! the track within `max_track_acceleration_mps2`, and a stop brakes at half of those.
 
-use crate::ball::{BallOrigin, BallPredictor, PredictedBall, bounce_before_catch};
+use crate::ball::{BallOrigin, BallPredictor, PredictedBall};
 use crate::bearing::BearingTracker;
 use crate::config::{ControllerConfig, ControllerConfigError};
 use crate::limits::{CommandLimiter, JointCommand};
@@ -666,9 +668,13 @@ impl Controller {
         // catch is on the first flight, whatever the class says.
         let t0_secs = self.secs(estimate.t0_nanos);
         let bounce = (MotionClass::try_from(estimate.motion_class) == Ok(MotionClass::Bouncing))
-            .then(|| bounce_before_catch(&catch_point, &ball_velocity, self.predictor.model()))
+            .then(|| {
+                self.predictor
+                    .model()
+                    .bounce_before(&catch_point, &ball_velocity)
+            })
             .flatten()
-            .filter(|bounce| end_secs - bounce.before_catch_secs > t0_secs);
+            .filter(|bounce| end_secs - bounce.before_secs > t0_secs);
         let (optical_axis, target, velocity, arrival_secs) = if rolling {
             // V-D: optical axis parallel to the floor, facing the incoming ball, the camera at
             // its safety height.
@@ -690,7 +696,7 @@ impl Controller {
                     let axis = (bounce.point - catch_point)
                         .try_normalize(1e-6)
                         .unwrap_or(tangent);
-                    let bounce_secs = end_secs - bounce.before_catch_secs;
+                    let bounce_secs = end_secs - bounce.before_secs;
                     let arrival = if bounce_secs - t >= self.config.min_replan_horizon_secs {
                         bounce_secs
                     } else {

@@ -83,6 +83,65 @@ fn selected_catch_points_are_reachable_within_joint_limits_and_on_the_path() {
     );
 }
 
+/// A catch after a bounce is chosen as the controller plans it: the camera faces the bounce
+/// point (the chord of the rising arc) and is reached at rest by the bounce within `a_max`.
+#[test]
+fn a_catch_after_a_bounce_faces_the_bounce_point_and_is_reached_by_the_bounce() {
+    let robot = SmartSixOnTrack::default();
+    let q_start = JointVector::from([0.0, 0.8, -0.5, 0.0, -0.3, 0.0, 0.0]);
+    let camera = CameraMotion {
+        position_in_world: Point3::from(robot.world_from_camera(&q_start).translation.vector),
+        velocity_in_world: Vector3::zeros(),
+    };
+    let model = common::model();
+    let config = SelectionConfig::default();
+    let mut selected = 0;
+    for k in 0..8 {
+        // Thrown from 6.5 m to bounce 2.4–2.8 m in front of the arm.
+        let p0 = Point3::new(6.5, -0.2 + 0.05 * k as f64, 1.5);
+        let floor = Point3::new(2.4 + 0.05 * k as f64, 0.0, model.contact_height_m() + 1e-3);
+        let v0 = common::aim(&model, p0, floor, 0.6);
+        let launch = BallState::launch(p0, v0);
+        let now = 0.1;
+        let mut sut = CatchSelector::new(robot.clone(), config);
+        let Ok(chosen) = sut.select(&model, &launch, now, 2.0, &q_start, &camera) else {
+            continue;
+        };
+        let truth = model.state_at(&launch, chosen.time_secs).unwrap();
+        if truth.bounces == 0 {
+            continue;
+        }
+        selected += 1;
+        // Where the ball met the floor on the true path.
+        let impact_secs = truth.last_impact_secs.unwrap();
+        let impact = model.state_at(&launch, impact_secs).unwrap().position;
+        let towards_impact = (impact - chosen.ball_in_world).normalize();
+        assert!(
+            chosen.approach_in_world.dot(&towards_impact) > (0.5_f64).to_radians().cos(),
+            "the gripper faces {:?}, the bounce lies along {towards_impact:?}",
+            chosen.approach_in_world
+        );
+        let pose = robot.world_from_camera(&chosen.q);
+        assert!((pose.rotation * Vector3::z()).dot(&chosen.approach_in_world) > 1.0 - 1e-6);
+        let peak = planned_peak_acceleration(
+            impact_secs - now,
+            &camera,
+            &chosen.camera_in_world,
+            &Vector3::zeros(),
+        );
+        // The selection's bounce, drag-free back from the catch, is milliseconds off the
+        // true one: a few per mille of the acceleration.
+        assert!(
+            peak <= config.max_acceleration_mps2 * 1.02,
+            "{peak} m/s² to be at rest by the bounce"
+        );
+    }
+    assert!(
+        selected >= 6,
+        "{selected} of 8 bouncing throws had a catch after the bounce"
+    );
+}
+
 /// The cubic `p(s) = a + b·s + c·s² + d·s³` with the given end positions and velocities,
 /// its acceleration sampled along `[0, t]`.
 fn sampled_peak_acceleration(
