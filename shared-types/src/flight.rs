@@ -19,12 +19,13 @@
 //! in world axes ([`FlightConfig::bounce_gain`]), so a cell that throws along another axis sets
 //! them directly.
 //!
-//! **Bounce defaults.** The paper calibrated `K_b = diag(0.2, −0.785, 0.55)` in its axes
-//! (gravity along its y). Its vertical −0.785 is our z. Of its two horizontal gains we put
-//! **0.55 along the throw (our x)** and **0.2 across it (our y)**: a ball skidding on the floor
+//! **The paper's bounce.** The paper calibrated `K_b = diag(0.2, −0.785, 0.55)` in its axes
+//! (gravity along its y). Its vertical −0.785 is our z. Of its two horizontal gains, 0.55 goes
+//! **along the throw (our x)** and 0.2 **across it (our y)**: a ball skidding on the floor
 //! keeps a fraction of its tangential speed set by friction and its moment of inertia, and 0.55
 //! is that kind of value, while a gain of 0.2 along the throw would stop a bounced ball almost
-//! dead, which the paper's bouncing catches (Fig. 13b, 14a) contradict. `b_b = 0`.
+//! dead, which the paper's bouncing catches (Fig. 13b, 14a) contradict. `b_b = 0`. The defaults
+//! are the simulated cell's own calibration, below, as the paper's are its set-up's.
 //!
 //! **Calibration on the simulated cell** (as the paper did on 20 motion-capture trajectories):
 //! `monocatch calibrate-bounce --without-offset` on the cell's 250 Hz ground truth of the first
@@ -32,13 +33,13 @@
 //! --truth-log FILE`) gives `K_b = diag(0.546, 0.520, −0.791)`, `b_b = 0` and `κ = 0.412`. The
 //! bounces scatter about it by 0.15, 0.11 and 0.13 m/s RMS per axis (spin and friction differ
 //! from ball to ball); over the 0.4 s after a bounce the flight from the observed `v_out` keeps
-//! within 0.4 cm RMS of the logged one with the topspin, 3.1 cm without. The default `κ` is that
-//! fit (it does not depend on `K_b`: it is fitted from each observed `v_out`). The default `K_b`
-//! stays the paper's: with the cell's, the real-time estimator took 58–99 ms (p99) instead of
-//! 15–18 ms per detection of a rolling throw (`monocatch eval --realtime --class rolling
-//! --throws 3`), falling a second behind the camera; why is not yet known. With an offset `b_b`
-//! fitted too, a slow impact is sent up at `b_b,z` = 0.7 m/s, which lost 4 of 30 rolling throws
-//! in lockstep.
+//! within 0.4 cm RMS of the logged one with the topspin, 3.1 cm without. The defaults are that
+//! fit: `K_b` and `κ` (which does not depend on `K_b`: it is fitted from each observed `v_out`).
+//! The paper's 0.2 across the throw stops most of a bounced ball's sideways speed, which the
+//! cell's keeps; over the first 30 bouncing throws of the default scenario (`monocatch eval
+//! --class bouncing --throws 30`) the median final catch point error is 6.6 cm with the cell's
+//! `K_b` against 7.8 cm with the paper's. With an offset `b_b` fitted too, a slow impact is sent
+//! up at `b_b,z` = 0.7 m/s, which lost 4 of 30 rolling throws in lockstep.
 //!
 //! **Air drag.** Eq. 12 as printed has `c_w·π·d_b²·ρ_a / (2·m_b)`, which is the usual
 //! `½·ρ_a·c_w·A/m_b` only if `d_b` is the radius (`A = π·d_b²`). With the diameter the drag would
@@ -137,7 +138,7 @@ impl Default for FlightConfig {
             air_density_kg_m3: 1.293,
             gravity_mps2: 9.81,
             floor_height_m: 0.0,
-            bounce_gain: [0.55, 0.2, -0.785],
+            bounce_gain: [0.546, 0.520, -0.791],
             bounce_offset_mps: [0.0, 0.0, 0.0],
             bounce_topspin_gain: 0.412,
             landing_speed_mps: 0.15,

@@ -155,7 +155,7 @@ pub fn spinning(seed: u64, backspin_rad_s: f64) -> Throw {
 
 /// A bouncing throw of `seed` whose floor bounces unlike the estimator's model: gains
 /// (0.62, 0.35, −0.66) and offset (0.15, −0.05, 0.3) m/s instead of the model's
-/// (0.55, 0.2, −0.785) and zero, a ball leaving the floor some 0.3 m/s off.
+/// (0.546, 0.520, −0.791) and zero, a ball leaving the floor some 0.3 m/s off.
 pub fn bouncing_off_model(seed: u64) -> Throw {
     let mut throw = throw(Kind::Bouncing, seed);
     throw.model = BallisticModel::new(&FlightConfig {
