@@ -166,6 +166,14 @@ pub struct SubpixelConfig {
     /// Default 0.6: a ball's edge is circular to a fraction of a pixel even when blurred,
     /// while clutter (bar ends, corners) only approximates a circle.
     pub max_residual_px: f64,
+    /// For a ball being followed (in the tracking window, or searched for once the window lost
+    /// it), the same bound per pixel of radius where that is more. Default 0.02 (above 30 px):
+    /// a ball near the camera moves fast across the image, and the blur that leaves a small
+    /// ball's contour within 0.6 px leaves a large one's further off. A ball 1.5 m away (45 px)
+    /// rising off a bounce smears 14 px in a 2 ms exposure, and its contour fits to
+    /// 0.5–0.85 px. The first detection keeps the fixed bound: on the simulated camera's noisy
+    /// frames the looser one let through fits 2.5 px off the centre.
+    pub max_residual_per_radius: f64,
     /// Contour searches, each from the previous fit. Default 2.
     pub passes: usize,
 }
@@ -182,6 +190,7 @@ impl Default for SubpixelConfig {
             search_half_width_fraction: 0.3,
             min_edge_step: 8.0,
             max_residual_px: 0.6,
+            max_residual_per_radius: 0.02,
             passes: 2,
         }
     }
@@ -309,6 +318,10 @@ impl DetectorConfig {
             ),
             ("subpixel.min_edge_step", f64::from(s.min_edge_step)),
             ("subpixel.max_residual_px", s.max_residual_px),
+            (
+                "subpixel.max_residual_per_radius",
+                s.max_residual_per_radius,
+            ),
             ("weak_max_residual_px", self.weak_max_residual_px),
         ] {
             if !(value.is_finite() && value > 0.0) {

@@ -284,7 +284,8 @@ impl Detector {
         }
         if search != SearchKind::Window {
             let ranges = self.full_frame_radii();
-            self.search_full_frame(image, ranges);
+            let follows_ball = self.lost_radius_px.is_some();
+            self.search_full_frame(image, ranges, follows_ball);
             if !self.circles.is_empty() {
                 self.lost_radius_px = None;
             }
@@ -321,7 +322,7 @@ impl Detector {
     pub fn detect_full_frame(&mut self, image: &GreyImage<'_>) -> Result<&[Circle], DetectError> {
         self.check_size(image)?;
         let range = (self.config.radius_min_px, self.config.radius_max_px);
-        self.search_full_frame(image, [Some(range), None]);
+        self.search_full_frame(image, [Some(range), None], false);
         Ok(&self.circles)
     }
 
@@ -412,7 +413,13 @@ impl Detector {
         }
     }
 
-    fn search_full_frame(&mut self, image: &GreyImage<'_>, ranges: [Option<(usize, usize)>; 2]) {
+    /// `follows_ball`: the search is for a ball the window lost (see [`Self::emit`]).
+    fn search_full_frame(
+        &mut self,
+        image: &GreyImage<'_>,
+        ranges: [Option<(usize, usize)>; 2],
+        follows_ball: bool,
+    ) {
         let whole = Region {
             x0: 0,
             y0: 0,
@@ -459,7 +466,7 @@ impl Detector {
             response_clear: self.config.response_clear,
             max_residual_px: self.config.weak_max_residual_px,
         };
-        self.emit(image, Some(weak));
+        self.emit(image, Some(weak), follows_ball);
     }
 
     /// IV-C: search every 2^L-th row and column for radii r/2^L, then confirm each coarse
@@ -559,7 +566,7 @@ impl Detector {
             }
         }
         self.finish();
-        self.emit(image, None);
+        self.emit(image, None, true);
     }
 
     /// Confirmations come in coarse order; the full-resolution response decides.
@@ -600,8 +607,11 @@ impl Detector {
 
     /// Turns the kept peaks into circles, refined when configured, until `max_candidates`;
     /// with `weak`, a verified peak whose response is below its `response_clear` must also
-    /// fit its contour within its `max_residual_px`.
-    fn emit(&mut self, image: &GreyImage<'_>, weak: Option<WeakFit>) {
+    /// fit its contour within its `max_residual_px`. The contour of a ball being followed
+    /// (`follows_ball`: in the tracking window, or searched for after the window lost it) may
+    /// fit its circle to `max_residual_per_radius` of its radius where that is more than
+    /// `max_residual_px`.
+    fn emit(&mut self, image: &GreyImage<'_>, weak: Option<WeakFit>, follows_ball: bool) {
         self.circles.clear();
         let subpixel = &self.config.subpixel;
         for p in &self.kept {
@@ -609,8 +619,15 @@ impl Detector {
                 break;
             }
             let (x, y, r) = (p.x as f64, p.y as f64, p.radius as f64);
+            let max_residual_px = if follows_ball {
+                subpixel
+                    .max_residual_px
+                    .max(subpixel.max_residual_per_radius * r)
+            } else {
+                subpixel.max_residual_px
+            };
             let fitted = if subpixel.enabled {
-                self.refiner.refine(image, x, y, r)
+                self.refiner.refine(image, x, y, r, max_residual_px)
             } else {
                 None
             };

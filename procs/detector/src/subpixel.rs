@@ -73,6 +73,7 @@ impl Refiner {
         x_px: f64,
         y_px: f64,
         radius_px: f64,
+        max_residual_px: f64,
     ) -> Option<Refined> {
         let start = FittedCircle {
             x_px,
@@ -103,7 +104,7 @@ impl Refiner {
         let moved = (current.x_px - start.x_px).hypot(current.y_px - start.y_px);
         let limit = half_width_px(&self.config, start.radius_px);
         let inside = moved <= limit && (current.radius_px - start.radius_px).abs() <= limit;
-        (inside && residual_rms_px <= self.config.max_residual_px).then_some(Refined {
+        (inside && residual_rms_px <= max_residual_px).then_some(Refined {
             circle: current,
             residual_rms_px,
         })

@@ -1,5 +1,5 @@
 //! Tracking over a sequence: the window follows a moving, approaching ball, loses it when it
-//! leaves, and the full-frame search finds it again.
+//! leaves, and the full-frame search finds it again; a large ball smeared by its motion is kept.
 
 mod common;
 
@@ -297,4 +297,72 @@ fn a_window_at_the_image_border_is_clipped_to_the_image() {
     let side = 2 * (region.x0 + region.width - 14) - 1;
     assert!(region.width < side && region.height < side, "{region:?}");
     assert!(holds(&region, &ball), "{region:?}");
+}
+
+#[test]
+fn a_large_ball_smeared_by_its_motion_is_still_refined_and_kept() {
+    // A ball 1.5 m away rising off a bounce: 45 px, 14 px of vertical blur in one exposure.
+    // Its contour fits a circle only to 0.5–0.85 px; the bound grows with the radius (0.9 px
+    // here). With the 0.6 px bound of a small ball, 4 of these 20 were kept.
+    let mut rng = ChaCha8Rng::seed_from_u64(47);
+    let conditions = Conditions {
+        noise_sigma: 2.0,
+        gain: 1.0,
+    };
+    let window = |ball: &Ball| detector::SearchWindow {
+        x_px: ball.x_px.round() + 3.0,
+        y_px: ball.y_px.round() - 2.0,
+        side_px: 121,
+        radius_min_px: 41,
+        radius_max_px: 49,
+    };
+    let (mut kept, mut kept_with_the_fixed_bound) = (0, 0);
+    let strict = DetectorConfig {
+        subpixel: detector::SubpixelConfig {
+            max_residual_per_radius: 1e-9,
+            ..detector::SubpixelConfig::default()
+        },
+        ..DetectorConfig::default()
+    };
+    let mut sut = Detector::new(DetectorConfig::default(), W, H).unwrap();
+    let mut fixed = Detector::new(strict, W, H).unwrap();
+    let balls = 20;
+    for _ in 0..balls {
+        let background = Background::random(&mut rng, W, H);
+        let ball = Ball {
+            blur_px: (0.0, -14.0),
+            ..Ball::random(&mut rng, 128.3, 95.6, 45.0, 0.0)
+        };
+        let pixels = render(&mut rng, W, H, &background, &[ball], &conditions);
+        let image = GreyImage::new(&pixels, W, H, W).unwrap();
+        if let Some(best) = sut
+            .detect_in_window(&image, &window(&ball))
+            .unwrap()
+            .first()
+        {
+            let centre_err = (best.x_px - ball.x_px).hypot(best.y_px - ball.y_px);
+            eprintln!(
+                "centre {centre_err:.2} px, radius {:.2} px, fit {:?}",
+                best.radius_px - ball.radius_px,
+                best.fit_residual_px
+            );
+            // Along the blur the shading's inflection moves with the light: up to 2.3 px here.
+            assert!(centre_err < 2.5, "{best:?} for {ball:?}");
+            assert!((best.radius_px - ball.radius_px).abs() < 1.5, "{best:?}");
+            kept += 1;
+        }
+        if !fixed
+            .detect_in_window(&image, &window(&ball))
+            .unwrap()
+            .is_empty()
+        {
+            kept_with_the_fixed_bound += 1;
+        }
+    }
+    eprintln!("kept {kept} of {balls}, {kept_with_the_fixed_bound} with a 0.6 px bound");
+    assert!(kept >= 19, "kept {kept} of {balls}");
+    assert!(
+        kept_with_the_fixed_bound < balls / 2,
+        "a 0.6 px bound kept {kept_with_the_fixed_bound}"
+    );
 }
