@@ -11,15 +11,20 @@ use proptest::prelude::*;
 use shared_types::flight::BallState;
 use shared_types::kinematics::{JointVector, SmartSixOnTrack};
 
-#[test]
-fn selected_catch_points_are_reachable_within_joint_limits_and_on_the_path() {
+/// The arm in its ready pose, the camera facing the thrower, at rest.
+fn ready() -> (SmartSixOnTrack, JointVector, CameraMotion) {
     let robot = SmartSixOnTrack::default();
-    // The ready pose, the camera facing the thrower.
     let q_start = JointVector::from([0.0, 0.8, -0.5, 0.0, -0.3, 0.0, 0.0]);
     let camera = CameraMotion {
         position_in_world: Point3::from(robot.world_from_camera(&q_start).translation.vector),
         velocity_in_world: Vector3::zeros(),
     };
+    (robot, q_start, camera)
+}
+
+#[test]
+fn selected_catch_points_are_reachable_within_joint_limits_and_on_the_path() {
+    let (robot, q_start, camera) = ready();
     let model = common::model();
     // Throws from 6–7 m through the front of the workspace at chest height, as the cell's
     // thrower makes them (the estimator's synthetic throws aim lower, at the arm's feet).
@@ -87,12 +92,7 @@ fn selected_catch_points_are_reachable_within_joint_limits_and_on_the_path() {
 /// point (the chord of the rising arc) and is reached at rest by the bounce within `a_max`.
 #[test]
 fn a_catch_after_a_bounce_faces_the_bounce_point_and_is_reached_by_the_bounce() {
-    let robot = SmartSixOnTrack::default();
-    let q_start = JointVector::from([0.0, 0.8, -0.5, 0.0, -0.3, 0.0, 0.0]);
-    let camera = CameraMotion {
-        position_in_world: Point3::from(robot.world_from_camera(&q_start).translation.vector),
-        velocity_in_world: Vector3::zeros(),
-    };
+    let (robot, q_start, camera) = ready();
     let model = common::model();
     let config = SelectionConfig::default();
     let mut selected = 0;
