@@ -160,9 +160,8 @@ fn flying(start_nanos: u64) -> Throw {
 
 /// A throw that bounces on the floor about 3.6 m out and is caught near the top of its rise,
 /// 1.42 m out, 0.3 s after the bounce. Even with these exact estimates the catch after a bounce
-/// is narrow in this loop: caught within 5 mm here, but 2.5 cm off at 1.55 m out, where the
-/// ball still rises at 0.8 m/s (and 1.4–5 cm off at most distances from 1.35 to 1.70 m with
-/// the cell's calibrated `K_b`).
+/// is narrow in this loop: within 5 mm at 1.40–1.45 m out (2.8 mm here), but 2.1–5.2 cm off at
+/// 1.35 m and from 1.50 to 1.70 m, where the ball still rises at 0.6–1.2 m/s.
 fn bouncing(start_nanos: u64) -> Throw {
     let model = model();
     let p0 = Vector3::new(6.5, 0.3, 1.4);

@@ -232,11 +232,6 @@ impl CatchSelector {
             entered = true;
             tried += 1;
             let to_catch = (state.time_secs - now_secs).max(1e-6);
-            let reduced = if speed > config.max_velocity_mps {
-                state.velocity * (config.max_velocity_mps / speed)
-            } else {
-                state.velocity
-            };
             // After a bounce (module docs): facing the bounce point, at rest by the bounce.
             let bounce = (state.bounces > launch.bounces)
                 .then(|| model.bounce_before(&state.position.coords, &state.velocity))
@@ -251,7 +246,11 @@ impl CatchSelector {
                         Vector3::zeros(),
                     )
                 }
-                None => (Unit::new_normalize(-state.velocity), to_catch, reduced),
+                None => (
+                    Unit::new_normalize(-state.velocity),
+                    to_catch,
+                    state.velocity * (config.max_velocity_mps / speed).min(1.0),
+                ),
             };
             let camera_in_world =
                 state.position - approach.into_inner() * config.ball_from_camera_m;
