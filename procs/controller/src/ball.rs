@@ -6,6 +6,9 @@
 //! predictor keeps the state of the last cycle and integrates only the new interval, restarting
 //! from `t₀` when the estimate changes. No allocation.
 //!
+//! About a bounce the camera looks at the ball's motion averaged over a window of time
+//! ([`WindowPredictor`]), whose path is smooth where the ball's turns sharply.
+//!
 //! A rolling ball (paper V-D) is predicted on the floor at constant velocity, `p₀ + v₀·(t − t₀)`
 //! with the vertical parts dropped: the flight model would make it fall and bounce. Its origin
 //! may lie ahead of the control time (the controller takes the catch point, the one point of the
@@ -99,6 +102,54 @@ impl BallPredictor {
     }
 }
 
+/// Number of predictions [`WindowPredictor`] averages.
+pub const WINDOW_SAMPLES: usize = 9;
+
+/// The ball's motion averaged over the window `[t − h, t + h]` about the control time `t`: the
+/// mean of [`WINDOW_SAMPLES`] predictions evenly spread over it, each integrated incrementally
+/// by its own [`BallPredictor`]. Where the ball's path is smooth the mean is the ball itself, up
+/// to `g·h²/6` of sag; at a bounce, where the ball's image reverses within a frame, its
+/// vertical velocity turns over the window's `2h` instead. No allocation.
+#[derive(Debug, Clone)]
+pub struct WindowPredictor {
+    samples: [BallPredictor; WINDOW_SAMPLES],
+    half_window_secs: f64,
+}
+
+impl WindowPredictor {
+    /// A window of `±half_window_secs` on the ballistic `model`, with no ball yet.
+    pub fn new(model: BallisticModel, half_window_secs: f64) -> Self {
+        Self {
+            samples: std::array::from_fn(|_| BallPredictor::new(model)),
+            half_window_secs,
+        }
+    }
+
+    /// Starts predicting from `origin`, as [`BallPredictor::set_origin`].
+    pub fn set_origin(&mut self, origin: BallOrigin) {
+        for sample in &mut self.samples {
+            sample.set_origin(origin);
+        }
+    }
+
+    /// The mean position and velocity over the window about `t_secs`, `None` where a
+    /// prediction is.
+    pub fn predict(&mut self, t_secs: f64) -> Option<PredictedBall> {
+        let step = 2.0 * self.half_window_secs / (WINDOW_SAMPLES - 1) as f64;
+        let share = 1.0 / WINDOW_SAMPLES as f64;
+        let mut mean = PredictedBall {
+            position: Vector3::zeros(),
+            velocity: Vector3::zeros(),
+        };
+        for (k, sample) in self.samples.iter_mut().enumerate() {
+            let ball = sample.predict(t_secs - self.half_window_secs + step * k as f64)?;
+            mean.position += ball.position * share;
+            mean.velocity += ball.velocity * share;
+        }
+        Some(mean)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -133,6 +184,78 @@ mod tests {
         let back = sut.predict(10.1).unwrap();
         let expected = drag_free_position(&p0, &origin.v0, &model.gravity(), 0.1);
         assert_relative_eq!(back.position, expected.coords, epsilon = 1e-9);
+    }
+
+    #[test]
+    fn the_window_of_a_parabola_is_the_parabola_sagged_by_its_mean_square_offset() {
+        // Drag-free: the mean of p(t + s) over offsets s symmetric about 0 is
+        // p(t) + g·mean(s²)/2, and the mean velocity is v(t).
+        let config = FlightConfig {
+            drag_coefficient: 0.0,
+            ..FlightConfig::default()
+        };
+        let model = BallisticModel::new(&config).unwrap();
+        let half = 0.12;
+        let mut sut = WindowPredictor::new(model, half);
+        let origin = BallOrigin {
+            t0_secs: 0.0,
+            p0: Vector3::new(6.0, 0.2, 1.7),
+            v0: Vector3::new(-6.0, 0.1, 3.0),
+            rolling: false,
+        };
+        sut.set_origin(origin);
+        let offsets = (0..WINDOW_SAMPLES)
+            .map(|k| -half + 2.0 * half * k as f64 / (WINDOW_SAMPLES - 1) as f64);
+        let mean_square = offsets.map(|s| s * s).sum::<f64>() / WINDOW_SAMPLES as f64;
+        let p0 = Point3::from(origin.p0);
+        for step in 0..100 {
+            let t = 0.2 + 0.002 * f64::from(step);
+            let mean = sut.predict(t).unwrap();
+            let ball = drag_free_position(&p0, &origin.v0, &model.gravity(), t);
+            let sag = model.gravity() * (0.5 * mean_square);
+            assert_relative_eq!(mean.position, ball.coords + sag, epsilon = 1e-9);
+            let velocity = drag_free_velocity(&origin.v0, &model.gravity(), t);
+            assert_relative_eq!(mean.velocity, velocity, epsilon = 1e-9);
+        }
+    }
+
+    #[test]
+    fn the_window_turns_the_bounce_over_its_width() {
+        // The peer: the same model integrated from the launch to each offset alone. At the
+        // bounce the ball's vertical velocity flips; the window's is the mean of both sides.
+        let model = BallisticModel::new(&FlightConfig::default()).unwrap();
+        let origin = BallOrigin {
+            t0_secs: 0.0,
+            p0: Vector3::new(4.0, 0.0, 1.2),
+            v0: Vector3::new(-5.0, 0.0, -1.0),
+            rolling: false,
+        };
+        let mut ball = BallPredictor::new(model);
+        ball.set_origin(origin);
+        let bounce_secs = (1..1000)
+            .map(|k| 0.001 * f64::from(k))
+            .find(|&t| ball.predict(t).unwrap().velocity.z > 0.0)
+            .unwrap();
+        let half = 0.1;
+        let mut sut = WindowPredictor::new(model, half);
+        sut.set_origin(origin);
+        for t in [bounce_secs - 0.15, bounce_secs, bounce_secs + 0.05] {
+            let mean = sut.predict(t).unwrap();
+            let mut expected = Vector3::zeros();
+            for k in 0..WINDOW_SAMPLES {
+                let s = -half + 2.0 * half * k as f64 / (WINDOW_SAMPLES - 1) as f64;
+                let mut alone = BallPredictor::new(model);
+                alone.set_origin(origin);
+                expected += alone.predict(t + s).unwrap().velocity / WINDOW_SAMPLES as f64;
+            }
+            assert_relative_eq!(mean.velocity, expected, epsilon = 1e-9);
+        }
+        let falling = ball.predict(bounce_secs - 0.01).unwrap().velocity.z;
+        let at_bounce = sut.predict(bounce_secs).unwrap().velocity.z;
+        assert!(
+            at_bounce.abs() < 0.5 * falling.abs(),
+            "{at_bounce} vs {falling}"
+        );
     }
 
     #[test]

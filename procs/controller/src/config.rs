@@ -111,7 +111,8 @@ pub struct ControllerConfig {
     /// The ball counts as lost when not detected for this long before the final estimate (s).
     /// 0.15 s, the estimator's own `absence_ms`: a ball 5–7 m away, a few pixels across on the
     /// floor, is missed for up to 0.11 s at a time, and the arm must not give up a throw the
-    /// estimator is still tracking.
+    /// estimator is still tracking. While a catch after a bounce is planned, counted from the
+    /// bounce at the earliest.
     pub ball_lost_secs: f64,
     /// When the ball is lost or the estimates stop this close to the planned catch time (s),
     /// the last plan becomes final instead of the arm stopping. 0.3 s: the detector follows
@@ -119,12 +120,20 @@ pub struct ControllerConfig {
     /// 0.15 s, and the ball may leave the narrow image a little before.
     pub commit_horizon_secs: f64,
     /// Estimates count as stopped when none arrived for this long before the final one (s),
-    /// once the first has arrived.
+    /// once the first has arrived. While a catch after a bounce is planned, counted from the
+    /// bounce at the earliest.
     pub estimate_timeout_secs: f64,
     /// Longest wait for the first estimate after the first detection (s).
     pub first_estimate_timeout_secs: f64,
     /// No replanning closer than this to the catch time (s): the path in use is kept.
     pub min_replan_horizon_secs: f64,
+    /// Half the window of time over which the ball's predicted motion is averaged into where the
+    /// camera looks while a catch after a bounce is planned (s; see `Controller`'s module docs).
+    /// 0.13: over 30 bouncing throws in lockstep (`monocatch eval --class bouncing --throws
+    /// 30`), the detections in the frames after the bounce went from 69 (looking at the ball
+    /// itself) to 138 at 0.08 and 147 at 0.13, and the median final catch point error from 6.6
+    /// to 7.0 and 5.6 cm.
+    pub bounce_look_half_window_secs: f64,
     /// Time the gripper takes to close (s).
     pub gripper_closing_secs: f64,
     /// Gap between the open fingers (m): the closing fingers narrow below the ball's diameter
@@ -190,6 +199,7 @@ impl Default for ControllerConfig {
             estimate_timeout_secs: 0.1,
             first_estimate_timeout_secs: 1.0,
             min_replan_horizon_secs: 0.03,
+            bounce_look_half_window_secs: 0.13,
             gripper_closing_secs: 0.05,
             gripper_opening_m: 0.14,
             grasp_offset_m: 0.12,
@@ -330,6 +340,10 @@ impl ControllerConfig {
             ("grasp_offset_m", self.grasp_offset_m),
             ("rolling_camera_height_m", self.rolling_camera_height_m),
             ("return_after_secs", self.return_after_secs),
+            (
+                "bounce_look_half_window_secs",
+                self.bounce_look_half_window_secs,
+            ),
         ];
         let finite = [
             (

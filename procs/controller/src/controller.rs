@@ -30,6 +30,16 @@
 //! estimator's catch selection judges a catch after a bounce by the same plan, with the same
 //! bounce ([`shared_types::flight::BallisticModel::bounce_before`]).
 //!
+//! **Seeing the ball after its bounce.** The estimate after the bounce needs the ball in the
+//! image, but at the bounce the ball's image reverses within a frame, from falling at the
+//! wrist's angular limit to rising as fast, and no wrist reverses with it: kept on the ball
+//! itself, the camera was still turning down 0.15 s later while the ball left the top of the
+//! image. So while a catch after a bounce is planned, eq. 21 keeps in view the ball's predicted
+//! motion averaged over `±bounce_look_half_window_secs` ([`WindowPredictor`]), whose image
+//! turns over the window; a fresh detection's error is moved by the predicted offset from the
+//! ball to that mean. The ball may leave the image about the bounce, so there the lost-ball
+//! and estimate time-outs count from the bounce.
+//!
 //! **A sequence of throws.** Once `Done`, or stopped for any reason but a requested one, the arm
 //! rests for `return_after_secs` (holding a caught ball), then [`Phase::Returning`] brings it back
 //! in joint space to the ready pose (the joints of the first cycle, or `ready_joints`) within its
@@ -63,7 +73,7 @@
 //! feed-forward: the joints are commanded within `joint_acceleration_share` of their limits and
 //! the track within `max_track_acceleration_mps2`, and a stop brakes at half of those.
 
-use crate::ball::{BallOrigin, BallPredictor, PredictedBall};
+use crate::ball::{BallOrigin, BallPredictor, PredictedBall, WindowPredictor};
 use crate::bearing::BearingTracker;
 use crate::config::{ControllerConfig, ControllerConfigError};
 use crate::limits::{CommandLimiter, JointCommand};
@@ -191,8 +201,8 @@ struct Throw {
     planned_catch_secs: f64,
     /// Whether that catch is of a rolling ball (V-D).
     planned_rolling: bool,
-    /// Whether that catch follows a bounce.
-    planned_bounce: bool,
+    /// When the bounce that catch follows is (s), if it follows one.
+    planned_bounce_secs: Option<f64>,
     catch: Option<CatchPlan>,
     /// `t₀` of the estimates of this throw (CLOCK_MONOTONIC ns).
     t0_nanos: Option<u64>,
@@ -208,6 +218,9 @@ pub struct Controller {
     camera: CameraIntrinsics,
     limiter: CommandLimiter,
     predictor: BallPredictor,
+    /// The ball averaged over `bounce_look_half_window_secs`: where the camera looks while a
+    /// bounce is planned (module docs).
+    bounce_look: WindowPredictor,
     bearing: BearingTracker,
     resolution: ResolutionTuning,
     gains: RotationGains,
@@ -279,6 +292,7 @@ impl Controller {
         Ok(Self {
             limiter: CommandLimiter::new(&robot, config.cycle_secs),
             predictor: BallPredictor::new(model),
+            bounce_look: WindowPredictor::new(model, config.bounce_look_half_window_secs),
             bearing: BearingTracker::default(),
             resolution: ResolutionTuning {
                 damping: config.pseudo_inverse_damping,
@@ -495,7 +509,7 @@ impl Controller {
                 let jacobian = self.robot.camera_jacobian(&previous.positions);
                 // A catch off the floor needs the rotation more (config docs).
                 let mut tuning = self.resolution;
-                if self.throw.planned_bounce || self.throw.planned_rolling {
+                if self.throw.planned_bounce_secs.is_some() || self.throw.planned_rolling {
                     tuning.rotation_weight_m = self.config.floor_rotation_task_weight_m;
                 }
                 let resolved = resolve_within(&jacobian, &twist, &secondary, &window, &tuning);
@@ -596,7 +610,7 @@ impl Controller {
             self.bearing.forget_ball();
             self.throw.first_detection_secs = Some(seen_secs);
             let prior_velocity = Vector3::from(self.config.prior_ball_velocity_mps);
-            self.predictor.set_origin(BallOrigin {
+            self.set_ball_origin(BallOrigin {
                 t0_secs: seen_secs,
                 p0: Vector3::from(self.config.prior_ball_position_m),
                 v0: prior_velocity,
@@ -648,7 +662,7 @@ impl Controller {
             )
         };
         if p0.iter().chain(v0.iter()).all(|v| v.is_finite()) {
-            self.predictor.set_origin(BallOrigin {
+            self.set_ball_origin(BallOrigin {
                 t0_secs: origin_secs,
                 p0,
                 v0,
@@ -733,7 +747,7 @@ impl Controller {
                 self.reference = Reference::Replanned(path);
                 self.throw.planned_axis = Some(optical_axis);
                 self.throw.planned_rolling = rolling;
-                self.throw.planned_bounce = bounce.is_some();
+                self.throw.planned_bounce_secs = bounce.map(|bounce| end_secs - bounce.before_secs);
                 if self.phase == Phase::Baseline {
                     self.phase = Phase::Tracking;
                 }
@@ -773,12 +787,18 @@ impl Controller {
     fn advance_phase(&mut self, t: f64) {
         match self.phase {
             Phase::Baseline | Phase::Tracking => {
+                // About a planned bounce the ball is out of view for a while (module docs): it
+                // is lost, and its estimates have stopped, only that long after the bounce.
+                let since = |secs: f64| match self.throw.planned_bounce_secs {
+                    Some(bounce) if self.planned_catch().is_some() => t - secs.max(bounce),
+                    _ => t - secs,
+                };
                 let lost = self
                     .throw
                     .last_detection_secs
-                    .is_none_or(|seen| t - seen > self.config.ball_lost_secs);
+                    .is_none_or(|seen| since(seen) > self.config.ball_lost_secs);
                 let estimates_stopped = match self.throw.last_estimate_secs {
-                    Some(last) => t - last > self.config.estimate_timeout_secs,
+                    Some(last) => since(last) > self.config.estimate_timeout_secs,
                     None => false,
                 };
                 let no_first = self.throw.last_estimate_secs.is_none()
@@ -872,7 +892,20 @@ impl Controller {
                 let Some(ball) = self.predictor.predict(t) else {
                     return Vector3::zeros();
                 };
-                rotation * self.servo_rotation(t, &ball, linear_in_world, camera_position, rotation)
+                let look = if self.throw.planned_bounce_secs.is_some() {
+                    self.bounce_look.predict(t)
+                } else {
+                    None
+                };
+                rotation
+                    * self.servo_rotation(
+                        t,
+                        &ball,
+                        look.as_ref(),
+                        linear_in_world,
+                        camera_position,
+                        rotation,
+                    )
             }
             Phase::Idle | Phase::Done | Phase::Stopping(_) | Phase::Returning => Vector3::zeros(),
         }
@@ -902,31 +935,47 @@ impl Controller {
     }
 
     /// Eq. 21 with the image error of the freshest measurement, or of the prediction when the
-    /// last detection is stale. Camera frame.
+    /// last detection is stale. Camera frame. With a `look` point (the window about a bounce)
+    /// the camera turns with it instead of the ball, and a fresh measurement's error is moved by
+    /// the predicted offset from the ball to it.
     fn servo_rotation(
         &self,
         t: f64,
         ball: &PredictedBall,
+        look: Option<&PredictedBall>,
         linear_in_world: &Vector3<f64>,
         camera_position: &Vector3<f64>,
         rotation: &Matrix3<f64>,
     ) -> Vector3<f64> {
+        let in_image = |p: &Vector3<f64>| (p.z > 0.05).then(|| Vector2::new(p.x / p.z, p.y / p.z));
         let relative =
             BallRelativeMotion::new(&ball.position, &ball.velocity, camera_position, rotation);
+        let target = look.map_or(relative, |look| {
+            BallRelativeMotion::new(&look.position, &look.velocity, camera_position, rotation)
+        });
         let fresh = self
             .throw
             .last_detection_secs
             .is_some_and(|seen| t - seen <= self.config.detection_fresh_secs);
-        let p = relative.position_in_camera;
-        let s = if fresh {
-            self.throw.last_s
-        } else if p.z > 0.05 {
-            Vector2::new(p.x / p.z, p.y / p.z)
-        } else {
-            return Vector3::zeros();
+        let predicted = in_image(&target.position_in_camera);
+        let s = match (fresh, predicted) {
+            (true, Some(predicted)) => {
+                let offset = in_image(&relative.position_in_camera)
+                    .map_or(Vector2::zeros(), |ball| predicted - ball);
+                self.throw.last_s + offset
+            }
+            (true, None) if look.is_none() => self.throw.last_s,
+            (_, Some(predicted)) => predicted,
+            (_, None) => return Vector3::zeros(),
         };
         let focal = 0.5 * (self.camera.focal_x_px + self.camera.focal_y_px);
         let linear_in_camera = rotation.transpose() * linear_in_world;
-        rotation_velocity(&s, focal, &linear_in_camera, &relative, &self.gains)
+        rotation_velocity(&s, focal, &linear_in_camera, &target, &self.gains)
+    }
+
+    /// Starts predicting the ball, and its window about a bounce, from `origin`.
+    fn set_ball_origin(&mut self, origin: BallOrigin) {
+        self.predictor.set_origin(origin);
+        self.bounce_look.set_origin(origin);
     }
 }

@@ -87,9 +87,11 @@ struct Throw {
     catch_secs: f64,
     /// The final estimate comes this long after the release (s).
     final_after_secs: f64,
-    /// From this long after the release (s) the camera no longer sees the ball and no estimate
-    /// comes: the ball is too near and too fast for the detector.
-    blind_after_secs: Option<f64>,
+    /// Between these times after the release (s) the camera does not see the ball and no
+    /// estimate comes: the ball is too near and too fast for the detector, or out of view.
+    blind_secs: Option<(f64, f64)>,
+    /// When the ball bounces before the catch (s after the release).
+    bounce_secs: Option<f64>,
 }
 
 impl Throw {
@@ -154,7 +156,8 @@ fn flying(start_nanos: u64) -> Throw {
         class: MotionClass::Flying,
         catch_secs: 0.85,
         final_after_secs: 0.55,
-        blind_after_secs: None,
+        blind_secs: None,
+        bounce_secs: None,
     }
 }
 
@@ -172,13 +175,17 @@ fn bouncing(start_nanos: u64) -> Throw {
         at_catch.bounces, 1,
         "the throw bounces once before the catch"
     );
+    let bounce_secs = (1..)
+        .map(|ms| f64::from(ms) * 1e-3)
+        .find(|&t| model.state_at(&launch, t).unwrap().bounces == 1);
     Throw {
         start_nanos,
         launch,
         class: MotionClass::Bouncing,
         catch_secs,
         final_after_secs: catch_secs - 0.3,
-        blind_after_secs: None,
+        blind_secs: None,
+        bounce_secs,
     }
 }
 
@@ -197,7 +204,8 @@ fn rolling(start_nanos: u64) -> Throw {
         class: MotionClass::Rolling,
         catch_secs,
         final_after_secs: catch_secs - 0.3,
-        blind_after_secs: None,
+        blind_secs: None,
+        bounce_secs: None,
     }
 }
 
@@ -268,7 +276,8 @@ const BALL_GONE_AFTER_CATCH_SECS: f64 = 0.5;
 fn run(throws: &[Throw], servo: Servo, start: JointVector, end_nanos: u64) -> Run {
     let robot = SmartSixOnTrack::default();
     let camera = CameraIntrinsics::default();
-    let mut sut = Controller::new(ControllerConfig::default(), robot.clone(), camera).unwrap();
+    let config = ControllerConfig::default();
+    let mut sut = Controller::new(config, robot.clone(), camera).unwrap();
     let model = model();
     let mut axes = Axes::new(servo, start);
     let mut next_frame = START_NANOS;
@@ -302,13 +311,20 @@ fn run(throws: &[Throw], servo: Servo, start: JointVector, end_nanos: u64) -> Ru
                         && p.x <= f64::from(camera.width_px - 1)
                         && p.y <= f64::from(camera.height_px - 1)
                 });
-                if since < throw.final_after_secs {
+                // About a bounce the camera looks at the ball's motion averaged over the window
+                // (the controller's module docs), and the ball may leave the narrow image there.
+                let about_bounce = throw.bounce_secs.is_some_and(|bounce| {
+                    (since - bounce).abs() <= config.bounce_look_half_window_secs
+                });
+                if since < throw.final_after_secs && !about_bounce {
                     out_of_view[index].1 += 1;
                     if pixel.is_none() {
                         out_of_view[index].0 += 1;
                     }
                 }
-                let blind = throw.blind_after_secs.is_some_and(|b| since >= b);
+                let blind = throw
+                    .blind_secs
+                    .is_some_and(|(from, until)| (from..until).contains(&since));
                 let gone = blind || since > throw.catch_secs + BALL_GONE_AFTER_CATCH_SECS;
                 if let Some(p) = pixel.filter(|_| !gone) {
                     circles[0] = Circle {
@@ -512,7 +528,7 @@ fn a_ball_lost_from_view_just_before_the_catch_is_caught_on_the_last_plan() {
     let mut throw = flying(START_NANOS + 100_000_000);
     // The estimates converge as the ball goes blind, but none of them is final.
     throw.final_after_secs = throw.catch_secs - 0.2;
-    throw.blind_after_secs = Some(throw.final_after_secs);
+    throw.blind_secs = Some((throw.final_after_secs, f64::INFINITY));
     let (outcome, run) = single(throw, Servo::Ideal, ready_pose());
     assert!(
         run.phases_seen.contains(&Phase::Catching),
@@ -549,6 +565,33 @@ fn a_bouncing_throw_is_caught_after_its_bounce() {
     );
     assert_caught_in_view(&outcome, &run);
     assert_back_at_rest_and_ready(&run);
+}
+
+#[test]
+fn a_bouncing_ball_unseen_about_its_bounce_is_still_caught() {
+    // Neither detections nor estimates for 0.16 s about the bounce, longer than both the lost-ball
+    // time (0.15 s) and the estimate time-out (0.1 s): the planned bounce is where the ball
+    // is expected out of view, so the arm does not give up the throw there.
+    let mut throw = bouncing(START_NANOS + 100_000_000);
+    let bounce = throw.bounce_secs.expect("the throw bounces");
+    throw.blind_secs = Some((bounce - 0.1, bounce + 0.06));
+    let (outcome, run) = single(throw, Servo::Ideal, ready_pose());
+    assert!(
+        !run.phases_seen
+            .iter()
+            .any(|phase| matches!(phase, Phase::Stopping(_))),
+        "{:?}",
+        run.phases_seen
+    );
+    // The blind spell swallows the final estimate (0.3 s before the catch), so the catch is on
+    // the last plan, from an estimate this test's converging errors leave 1.8 cm off: within a
+    // few centimetres, where an arm that gave up would be tens of centimetres away.
+    assert!(
+        outcome.miss_m < 0.035,
+        "grasp point {} m from the ball",
+        outcome.miss_m
+    );
+    assert_closed_in_time(&outcome);
 }
 
 #[test]
