@@ -156,13 +156,17 @@ mod tests {
     use approx::assert_relative_eq;
     use shared_types::flight::{FlightConfig, drag_free_position, drag_free_velocity};
 
-    #[test]
-    fn incremental_prediction_matches_the_drag_free_parabola() {
+    fn drag_free_model() -> BallisticModel {
         let config = FlightConfig {
             drag_coefficient: 0.0,
             ..FlightConfig::default()
         };
-        let model = BallisticModel::new(&config).unwrap();
+        BallisticModel::new(&config).unwrap()
+    }
+
+    #[test]
+    fn incremental_prediction_matches_the_drag_free_parabola() {
+        let model = drag_free_model();
         let mut sut = BallPredictor::new(model);
         let origin = BallOrigin {
             t0_secs: 10.0,
@@ -190,11 +194,7 @@ mod tests {
     fn the_window_of_a_parabola_is_the_parabola_sagged_by_its_mean_square_offset() {
         // Drag-free: the mean of p(t + s) over offsets s symmetric about 0 is
         // p(t) + g·mean(s²)/2, and the mean velocity is v(t).
-        let config = FlightConfig {
-            drag_coefficient: 0.0,
-            ..FlightConfig::default()
-        };
-        let model = BallisticModel::new(&config).unwrap();
+        let model = drag_free_model();
         let half = 0.12;
         let mut sut = WindowPredictor::new(model, half);
         let origin = BallOrigin {
