@@ -790,8 +790,8 @@ impl Controller {
                 // About a planned bounce the ball is out of view for a while (module docs): it
                 // is lost, and its estimates have stopped, only that long after the bounce.
                 let since = |secs: f64| match self.throw.planned_bounce_secs {
-                    Some(bounce) if self.planned_catch().is_some() => t - secs.max(bounce),
-                    _ => t - secs,
+                    Some(bounce) => t - secs.max(bounce),
+                    None => t - secs,
                 };
                 let lost = self
                     .throw
@@ -892,11 +892,10 @@ impl Controller {
                 let Some(ball) = self.predictor.predict(t) else {
                     return Vector3::zeros();
                 };
-                let look = if self.throw.planned_bounce_secs.is_some() {
-                    self.bounce_look.predict(t)
-                } else {
-                    None
-                };
+                let look = self
+                    .throw
+                    .planned_bounce_secs
+                    .and_then(|_| self.bounce_look.predict(t));
                 rotation
                     * self.servo_rotation(
                         t,
