@@ -160,7 +160,8 @@ pub struct SubpixelConfig {
     pub search_half_width_min_px: f64,
     /// Half-width of that band per pixel of radius. Default 0.3.
     pub search_half_width_fraction: f64,
-    /// Least intensity step across one pixel for an edge, in grey levels. Default 8.
+    /// Least intensity step for an edge, in grey levels, across one pixel where the
+    /// contour is searched and between the levels either side where it is placed. Default 8.
     pub min_edge_step: f32,
     /// Largest RMS distance of the contour points from their fitted circle, in pixels.
     /// Default 0.6: a ball's edge is circular to a fraction of a pixel even when blurred,
@@ -169,12 +170,15 @@ pub struct SubpixelConfig {
     /// For a ball being followed (in the tracking window, or searched for once the window lost
     /// it), the same bound per pixel of radius where that is more. Default 0.02 (above 30 px):
     /// a ball near the camera moves fast across the image, and the blur that leaves a small
-    /// ball's contour within 0.6 px leaves a large one's further off. A ball 1.5 m away (45 px)
-    /// rising off a bounce smears 14 px in a 2 ms exposure, and its contour fits to
-    /// 0.5–0.85 px. The first detection keeps the fixed bound: on the simulated camera's noisy
-    /// frames the looser one let through fits 2.5 px off the centre.
+    /// ball's contour within 0.6 px can leave a large one's further off. (A ball 1.5 m away,
+    /// 45 px, rising off a bounce smears 14 px in a 2 ms exposure; its contour placed at the
+    /// step fits to 0.1–0.3 px, at the inflection it fitted to 0.5–0.85 px.) The first
+    /// detection keeps the fixed bound: on the simulated camera's noisy frames the looser one
+    /// let through fits 2.5 px off the centre.
     pub max_residual_per_radius: f64,
-    /// Contour searches, each from the previous fit. Default 2.
+    /// Contour searches, each from the previous fit. Default 1: each contour point is where
+    /// its ray crosses the edge, which a ray from a centre a pixel off crosses at nearly the
+    /// same angle, so a second search from the fitted centre gains nothing measurable.
     pub passes: usize,
 }
 
@@ -191,7 +195,7 @@ impl Default for SubpixelConfig {
             min_edge_step: 8.0,
             max_residual_px: 0.6,
             max_residual_per_radius: 0.02,
-            passes: 2,
+            passes: 1,
         }
     }
 }
@@ -363,7 +367,7 @@ mod tests {
         assert_eq!(sut.radius_min_px, 8);
         assert_eq!(sut.radius_max_px, 14);
         assert_eq!(sut.subpixel.directions, 32);
-        assert_eq!(sut.subpixel.passes, 2);
+        assert_eq!(sut.subpixel.passes, 1);
         assert!(toml::from_str::<DetectorConfig>("radius_mn_px = 8\n").is_err());
         assert!(toml::from_str::<DetectorConfig>("[window]\nside = 3\n").is_err());
         let forced: DetectorConfig = toml::from_str("evaluation = \"portable\"\n").unwrap();

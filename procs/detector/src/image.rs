@@ -117,21 +117,20 @@ impl<'a> GreyImage<'a> {
         &self.pixels[y * self.stride..y * self.stride + self.width]
     }
 
-    /// Intensity at `(x, y)` interpolated bilinearly, or `None` when the four neighbours are
-    /// not all inside the image.
-    pub(crate) fn bilinear(&self, x: f32, y: f32) -> Option<f32> {
-        if x.is_nan() || y.is_nan() || x < 0.0 || y < 0.0 {
-            return None;
+    /// Whether the four neighbours of `(x, y)` are all inside the image, so that
+    /// [`Self::bilinear_inside`] interpolates there.
+    pub(crate) fn interpolable(&self, x: f32, y: f32) -> bool {
+        // Written to also refuse NaN.
+        if !(x >= 0.0 && y >= 0.0) {
+            return false;
         }
         let (x0, y0) = (x as usize, y as usize);
-        if x0 + 1 >= self.width || y0 + 1 >= self.height {
-            return None;
-        }
-        Some(self.bilinear_inside(x, y))
+        x0 + 1 < self.width && y0 + 1 < self.height
     }
 
-    /// As [`Self::bilinear`] for a point known to have its four neighbours inside the image
-    /// (out-of-range points are clamped to the border, never read outside the buffer).
+    /// Intensity at `(x, y)` interpolated bilinearly, for a point whose four neighbours are
+    /// inside the image ([`Self::interpolable`]; out-of-range points are clamped to the
+    /// border, never read outside the buffer).
     pub(crate) fn bilinear_inside(&self, x: f32, y: f32) -> f32 {
         let x0 = (x.max(0.0) as usize).min(self.width.saturating_sub(2));
         let y0 = (y.max(0.0) as usize).min(self.height.saturating_sub(2));
@@ -211,10 +210,12 @@ mod tests {
             .map(|i| (3 * (i % w) + 5 * (i / w)) as u8)
             .collect();
         let sut = GreyImage::new(&pixels, w, h, w).unwrap();
-        let v = sut.bilinear(2.25, 1.5).unwrap();
+        assert!(sut.interpolable(2.25, 1.5));
+        let v = sut.bilinear_inside(2.25, 1.5);
         assert!((v - (3.0 * 2.25 + 5.0 * 1.5)).abs() < 1e-5);
-        assert!(sut.bilinear(5.0, 1.0).is_none());
-        assert!(sut.bilinear(-0.1, 1.0).is_none());
+        assert!(!sut.interpolable(5.0, 1.0));
+        assert!(!sut.interpolable(-0.1, 1.0));
+        assert!(!sut.interpolable(f32::NAN, 1.0));
     }
 
     #[test]

@@ -1,19 +1,14 @@
-//! Sub-pixel refinement of a detected circle (section IV-D): contour points at the
-//! inflection of radial intensity profiles, an algebraic least-squares circle fit, and
-//! iterative rejection of incoherent points.
+//! Sub-pixel refinement of a detected circle (section IV-D): contour points along radial
+//! intensity profiles, found at their inflection and placed at the intensity step there, an
+//! algebraic least-squares circle fit, and iterative rejection of incoherent points.
 
 use crate::config::SubpixelConfig;
 use crate::image::GreyImage;
 
-/// Spacing of the samples along a radial profile in the first pass, which searches a wide
-/// band, and in the later ones, which search a narrow band finely, in pixels. The slope is
-/// always a difference across one pixel, narrow enough to keep a sharp edge peaked.
-const COARSE_STEP_PX: f32 = 0.5;
-const FINE_STEP_PX: f32 = 0.25;
-
-/// Half-width of the band of the passes after the first, in pixels: the first fit is within
-/// a fraction of a pixel of the edge, the rest of the band is margin for blur.
-const REFINE_HALF_WIDTH_PX: f64 = 2.0;
+/// Spacing of the samples along a radial profile, in pixels. The slope is a difference across
+/// one pixel, narrow enough to keep a sharp edge peaked; the inflection found is only where
+/// [`step_edge`] looks, which places the edge finely.
+const STEP_PX: f32 = 0.5;
 
 /// A circle with sub-pixel centre and radius, in pixels.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -51,9 +46,7 @@ impl Refiner {
             })
             .collect();
         let half = half_width_px(config, radius_max_px as f64);
-        let samples = ((2.0 * half / f64::from(COARSE_STEP_PX)) as usize)
-            .max((2.0 * REFINE_HALF_WIDTH_PX / f64::from(FINE_STEP_PX)) as usize)
-            + 2;
+        let samples = (2.0 * half / f64::from(STEP_PX)) as usize + 2;
         Self {
             config: config.clone(),
             cos_sin,
@@ -82,15 +75,12 @@ impl Refiner {
         };
         let mut current = start;
         let mut residual_rms_px = f64::INFINITY;
-        for pass in 0..self.config.passes {
-            // Later passes start on the edge: a narrow band suffices.
-            let wide = half_width_px(&self.config, current.radius_px);
-            let (half, step) = if pass == 0 {
-                (wide, COARSE_STEP_PX)
-            } else {
-                (wide.min(REFINE_HALF_WIDTH_PX), FINE_STEP_PX)
-            };
-            self.contour_points(image, &current, half, step);
+        for _ in 0..self.config.passes {
+            // Every pass searches the whole band: a narrower one would cut a blurred edge's
+            // transition short, and with it the levels either side of its step. A later pass
+            // gains its rays' origin, the previous fit's centre.
+            let half = half_width_px(&self.config, current.radius_px);
+            self.contour_points(image, &current, half);
             let (fitted, rms) = self.fit_with_rejection()?;
             residual_rms_px = rms;
             // The contour was searched in a band of ±half around the guess: a fit outside it
@@ -111,15 +101,11 @@ impl Refiner {
     }
 
     /// Fills `points` with one contour point per radial direction where the profile's
-    /// inflection (the extremum of its slope) is found inside the band.
-    fn contour_points(
-        &mut self,
-        image: &GreyImage<'_>,
-        guess: &FittedCircle,
-        half: f64,
-        step: f32,
-    ) {
+    /// inflection (the extremum of its slope) is found inside the band and a step of
+    /// intensity is there ([`step_edge`]).
+    fn contour_points(&mut self, image: &GreyImage<'_>, guess: &FittedCircle, half: f64) {
         self.points.clear();
+        let step = STEP_PX;
         let samples = ((2.0 * half / f64::from(step)) as usize + 1).min(self.profile.capacity());
         let t0 = (guess.radius_px - half) as f32;
         let (xc, yc) = (guess.x_px as f32, guess.y_px as f32);
@@ -129,7 +115,7 @@ impl Refiner {
         let t_end = t0 + (samples - 1) as f32 * step;
         for &(c, s) in &self.cos_sin {
             // The ray is a segment: both ends inside the image put every sample inside.
-            let inside = |t: f32| image.bilinear(xc + t * c, yc + t * s).is_some();
+            let inside = |t: f32| image.interpolable(xc + t * c, yc + t * s);
             if !(inside(t0) && inside(t_end)) {
                 continue;
             }
@@ -161,7 +147,36 @@ impl Refiner {
             } else {
                 0.0
             };
-            let t = f64::from(t0) + (j as f64 + f64::from(delta)) * f64::from(step);
+            // The transition: where the slope keeps at least half its peak. A blurred edge's
+            // is wider than the pixel a sharp one's spans.
+            let slope = |i: usize| (p[i + hb] - p[i - hb]).abs();
+            let (mut lo, mut hi) = (j, j);
+            while lo > hb && slope(lo - 1) >= 0.5 * d {
+                lo -= 1;
+            }
+            while hi + hb + 1 < samples && slope(hi + 1) >= 0.5 * d {
+                hi += 1;
+            }
+            let t = t0 + (j as f32 + delta) * step;
+            let half_transition = 0.5 * (hi - lo) as f32 * step;
+            let inner_half_px = (half_transition + 0.75).max(EDGE_INNER_HALF_PX);
+            // A transition wider than the widest window is a ball smeared far along the ray
+            // by its motion: the inflection, the middle of the ramp, is the mean silhouette's
+            // edge there. A wide one's middle is its guess, a sharp one's the inflection.
+            let edge = if inner_half_px > EDGE_MAX_INNER_HALF_PX {
+                Some(t)
+            } else {
+                let t_guess = if half_transition > EDGE_INNER_HALF_PX {
+                    t0 + 0.5 * (lo + hi) as f32 * step
+                } else {
+                    t
+                };
+                step_edge(image, (xc, yc), (c, s), t_guess, inner_half_px, min_slope)
+            };
+            let Some(t) = edge else {
+                continue;
+            };
+            let t = f64::from(t);
             self.points
                 .push((guess.x_px + t * f64::from(c), guess.y_px + t * f64::from(s)));
         }
@@ -217,6 +232,110 @@ impl Refiner {
             });
         }
     }
+}
+
+/// Least half-width of the window's inner part, which holds the step: the pixel a sharp step
+/// is blurred over by area sampling and interpolation, and a margin for the guess.
+const EDGE_INNER_HALF_PX: f32 = 1.25;
+/// Widest inner part, for a step blurred over up to about 14 px (a 45 px ball rising off a
+/// bounce at 7 m/s, 1.5 m away, in a 2 ms exposure); the samples it takes.
+const EDGE_MAX_INNER_HALF_PX: f32 = 8.0;
+const EDGE_MAX_SAMPLES: usize =
+    (2.0 * (EDGE_MAX_INNER_HALF_PX + EDGE_OUTER_PX) / STEP_PX) as usize + 1;
+/// Offset of the two rays beside each direction's, across it.
+const EDGE_ACROSS_PX: f32 = 1.0;
+/// Length of each of the window's outer parts, beyond the inner one: the levels either side.
+const EDGE_OUTER_PX: f32 = 1.5;
+
+/// The edge along the ray `centre + t·direction` near `t_guess`, where the profile steps from
+/// the ball's intensity to the background's, placed by balancing areas; `None` unless the step
+/// is at least `min_step` grey levels.
+///
+/// The inflection of the profile is not the edge of a shaded sphere: towards its rim the
+/// shading falls steeply to the ambient level (as the square root of the distance from the
+/// rim, where the light comes partly from the camera's side), and that slope joins the step's
+/// and pulls the inflection inside. Here straight lines fitted to the profile either side of
+/// the step, beyond the pixel it blurs over, are its two levels `N(t)` (inside) and `O(t)`
+/// (outside). A step at `e` between them holds the area `∫ₐᵇ (I − O) dt = ∫ₐᵉ (N − O) dt`
+/// over the inner part `[a, b]`, which area sampling and bilinear interpolation keep; with
+/// `N − O` linear that is a quadratic in `e`. A shading kink (the terminator) or texture has
+/// no step between the two levels and gives no point.
+fn step_edge(
+    image: &GreyImage<'_>,
+    (xc, yc): (f32, f32),
+    (c, s): (f32, f32),
+    t_guess: f32,
+    inner_half_px: f32,
+    min_step: f32,
+) -> Option<f32> {
+    let k = (EDGE_OUTER_PX / STEP_PX).round() as usize;
+    let n = 2 * (k + (inner_half_px / STEP_PX).round() as usize) + 1;
+    debug_assert!(n <= EDGE_MAX_SAMPLES, "inner part {inner_half_px} px");
+    let half = (n - 1) as f32 * 0.5 * STEP_PX;
+    let t_first = t_guess - half;
+    // Three parallel rays, the profile their mean: a third of the noise's variance. The side
+    // rays, w off the centre ray, meet a circle of radius R at √(R² − w²) ≈ R − w²/(2R), so
+    // the mean profile's step lies w²/(3R) inside it, which the result gives back.
+    let (ax, ay) = (-s * EDGE_ACROSS_PX, c * EDGE_ACROSS_PX);
+    let rays = [(xc, yc), (xc + ax, yc + ay), (xc - ax, yc - ay)];
+    for (x0, y0) in rays {
+        let inside = |t: f32| image.interpolable(x0 + t * c, y0 + t * s);
+        if !(inside(t_first) && inside(t_guess + half)) {
+            return None;
+        }
+    }
+    let mut p = [0.0f32; EDGE_MAX_SAMPLES];
+    for (j, v) in p[..n].iter_mut().enumerate() {
+        let t = t_first + j as f32 * STEP_PX;
+        *v = rays
+            .iter()
+            .map(|&(x0, y0)| image.bilinear_inside(x0 + t * c, y0 + t * s))
+            .sum::<f32>()
+            / 3.0;
+    }
+    // Offsets from the guess, in samples: the outer parts are [0, k) and [n − k, n).
+    let offset = |j: usize| (j as f32 - (n - 1) as f32 * 0.5) * STEP_PX;
+    let line = |range: std::ops::Range<usize>| {
+        let m = range.len() as f32;
+        let (mut st, mut sv, mut stt, mut stv) = (0.0f32, 0.0f32, 0.0f32, 0.0f32);
+        for j in range {
+            let t = offset(j);
+            st += t;
+            sv += p[j];
+            stt += t * t;
+            stv += t * p[j];
+        }
+        let slope = (m * stv - st * sv) / (m * stt - st * st);
+        let level = (sv - slope * st) / m;
+        (level, slope)
+    };
+    let (inner_level, inner_slope) = line(0..k);
+    let (outer_level, outer_slope) = line(n - k..n);
+    // D(τ) = N − O at the offset τ from the guess, and the area of I − O over [a, b].
+    let (d0, d1) = (inner_level - outer_level, inner_slope - outer_slope);
+    if d0.abs() < min_step {
+        return None;
+    }
+    let (first, last) = (k - 1, n - k);
+    let mut area = 0.0;
+    for j in first..last {
+        let o = |j: usize| p[j] - (outer_level + outer_slope * offset(j));
+        area += 0.5 * (o(j) + o(j + 1)) * STEP_PX;
+    }
+    // ∫ₐᵉ D = D(a)·u + d1·u²/2 = area with u = e − a, solved in the form that stays exact as
+    // d1 → 0; signs folded so that the step is positive.
+    let a = offset(first);
+    let sign = d0.signum();
+    let (da, q, r) = (sign * (d0 + d1 * a), sign * d1, sign * area);
+    let disc = da * da + 2.0 * q * r;
+    if da <= 0.0 || disc < 0.0 {
+        return None;
+    }
+    let u = 2.0 * r / (da + disc.sqrt());
+    let width = offset(last) - a;
+    let edge = t_guess + a + u;
+    ((0.0..=width).contains(&u) && edge > EDGE_ACROSS_PX)
+        .then(|| edge + EDGE_ACROSS_PX * EDGE_ACROSS_PX / (3.0 * edge))
 }
 
 /// Half-width of the band searched for the contour around a radius, in pixels.
@@ -291,6 +410,66 @@ fn solve3(m: [[f64; 3]; 3], b: [f64; 3]) -> Option<[f64; 3]> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A 64×64 image of a disk of radius `radius` centred at (31.3, 32.6), area-sampled on a
+    /// 16×16 grid per pixel, over a background of 60 grey levels; `inside(ρ)` is the disk's
+    /// intensity at the distance ρ from its centre.
+    fn disk(radius: f64, inside: impl Fn(f64) -> f64) -> (Vec<u8>, (f64, f64)) {
+        const N: usize = 64;
+        const SUB: usize = 16;
+        let centre = (31.3, 32.6);
+        let mut pixels = vec![0u8; N * N];
+        for (i, p) in pixels.iter_mut().enumerate() {
+            let (x, y) = ((i % N) as f64, (i / N) as f64);
+            let mut sum = 0.0;
+            for k in 0..SUB * SUB {
+                let sx = x - 0.5 + ((k % SUB) as f64 + 0.5) / SUB as f64;
+                let sy = y - 0.5 + ((k / SUB) as f64 + 0.5) / SUB as f64;
+                let rho = (sx - centre.0).hypot(sy - centre.1);
+                sum += if rho < radius { inside(rho) } else { 60.0 };
+            }
+            *p = (sum / (SUB * SUB) as f64).round() as u8;
+        }
+        (pixels, centre)
+    }
+
+    #[test]
+    fn a_step_under_shading_that_falls_to_the_rim_is_placed_at_the_rim() {
+        // Shading that falls by 12 grey levels per pixel towards the rim, where it meets the
+        // background with a step of 40: the slope's extremum lies inside the ball. Placed
+        // within 0.06 px (0.005–0.058 here; without the shading −0.02 to +0.006).
+        let radius = 14.37;
+        let (pixels, (xc, yc)) = disk(radius, |rho| 100.0 + 12.0 * (radius - rho));
+        let image = GreyImage::new(&pixels, 64, 64, 64).unwrap();
+        for k in 0..16 {
+            let theta = std::f32::consts::TAU * k as f32 / 16.0;
+            let (c, s) = (theta.cos(), theta.sin());
+            let edge = step_edge(&image, (xc as f32, yc as f32), (c, s), 14.0, 1.25, 8.0)
+                .expect("a step of 40 grey levels is an edge");
+            assert!(
+                (f64::from(edge) - radius).abs() < 0.06,
+                "at {theta:.2} rad: {edge} px against {radius}"
+            );
+        }
+    }
+
+    #[test]
+    fn a_kink_without_a_step_gives_no_edge() {
+        // The terminator: shading that falls to the background's level and stays there.
+        let (pixels, (xc, yc)) = disk(14.37, |rho| 60.0 + 12.0 * (9.0 - rho).max(0.0));
+        let image = GreyImage::new(&pixels, 64, 64, 64).unwrap();
+        for t_guess in [8.5f32, 9.0, 9.5] {
+            let edge = step_edge(
+                &image,
+                (xc as f32, yc as f32),
+                (1.0, 0.0),
+                t_guess,
+                1.25,
+                8.0,
+            );
+            assert_eq!(edge, None, "guess {t_guess}");
+        }
+    }
 
     #[test]
     fn fit_recovers_an_exact_circle_from_an_arc() {

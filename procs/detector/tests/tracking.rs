@@ -300,10 +300,12 @@ fn a_window_at_the_image_border_is_clipped_to_the_image() {
 }
 
 #[test]
-fn a_large_ball_smeared_by_its_motion_is_still_refined_and_kept() {
+fn a_large_ball_smeared_by_its_motion_is_refined_near_its_mean_centre() {
     // A ball 1.5 m away rising off a bounce: 45 px, 14 px of vertical blur in one exposure.
-    // Its contour fits a circle only to 0.5–0.85 px; the bound grows with the radius (0.9 px
-    // here). With the 0.6 px bound of a small ball, 4 of these 20 were kept.
+    // Along the blur its edge is a ramp 14 px long; the step placement, its levels taken
+    // beyond the ramp, finds the middle of it, where the mean silhouette's edge is. The
+    // inflection alone, moved along the ramp by the shading, had the centre up to 2.3 px off
+    // and the contour fitting a circle only to 0.5–0.85 px; now 0.02–0.35 px and 0.1–0.3 px.
     let mut rng = ChaCha8Rng::seed_from_u64(47);
     let conditions = Conditions {
         noise_sigma: 2.0,
@@ -316,16 +318,8 @@ fn a_large_ball_smeared_by_its_motion_is_still_refined_and_kept() {
         radius_min_px: 41,
         radius_max_px: 49,
     };
-    let (mut kept, mut kept_with_the_fixed_bound) = (0, 0);
-    let strict = DetectorConfig {
-        subpixel: detector::SubpixelConfig {
-            max_residual_per_radius: 1e-9,
-            ..detector::SubpixelConfig::default()
-        },
-        ..DetectorConfig::default()
-    };
+    let mut kept = 0;
     let mut sut = Detector::new(DetectorConfig::default(), W, H).unwrap();
-    let mut fixed = Detector::new(strict, W, H).unwrap();
     let balls = 20;
     for _ in 0..balls {
         let background = Background::random(&mut rng, W, H);
@@ -340,29 +334,18 @@ fn a_large_ball_smeared_by_its_motion_is_still_refined_and_kept() {
             .unwrap()
             .first()
         {
+            // The ball's (x, y) is its centre at mid-exposure.
             let centre_err = (best.x_px - ball.x_px).hypot(best.y_px - ball.y_px);
             eprintln!(
                 "centre {centre_err:.2} px, radius {:.2} px, fit {:?}",
                 best.radius_px - ball.radius_px,
                 best.fit_residual_px
             );
-            // Along the blur the shading's inflection moves with the light: up to 2.3 px here.
-            assert!(centre_err < 2.5, "{best:?} for {ball:?}");
-            assert!((best.radius_px - ball.radius_px).abs() < 1.5, "{best:?}");
+            assert!(centre_err < 0.5, "{best:?} for {ball:?}");
+            assert!((best.radius_px - ball.radius_px).abs() < 0.3, "{best:?}");
             kept += 1;
         }
-        if !fixed
-            .detect_in_window(&image, &window(&ball))
-            .unwrap()
-            .is_empty()
-        {
-            kept_with_the_fixed_bound += 1;
-        }
     }
-    eprintln!("kept {kept} of {balls}, {kept_with_the_fixed_bound} with a 0.6 px bound");
+    eprintln!("kept {kept} of {balls}");
     assert!(kept >= 19, "kept {kept} of {balls}");
-    assert!(
-        kept_with_the_fixed_bound < balls / 2,
-        "a 0.6 px bound kept {kept_with_the_fixed_bound}"
-    );
 }

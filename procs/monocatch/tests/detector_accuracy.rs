@@ -105,15 +105,15 @@ struct Bounds {
 /// Asserts `reached`, the figures the detector is known to attain on these seeded frames
 /// (a regression guard), and prints how they compare with the bounds.
 ///
-/// The bounds are NOT met yet on the cell's rendered frames with the whole-frame
-/// search over 8–40 px. The detector misses 3 % of still balls, 12 % of blurred ones and 13 %
-/// under 2–6 DN of noise. A blurred ball (3.1 px of mean travel, up to 13 px) is no circle:
-/// its contour fits one worse than `max_residual_px`, and it is measured 0.7 px off the
-/// centre of the exposure's mean silhouette. Under noise the coarse image, subsampled without
-/// smoothing, loses a few balls, and a weak response must also fit its contour within
-/// `weak_max_residual_px`, which some noisy balls do not. The centre error meets the bound
-/// under noise; on still and variously lit balls, whose shaded lower rim the contour search
-/// places less well, it does not.
+/// The bounds are NOT all met yet on the cell's rendered frames with the whole-frame
+/// search over 8–40 px. The detection rate is short of 99.5 % everywhere: the detector misses
+/// 3.5 % of still balls, 6 % of blurred ones and 7.5 % under 2–6 DN of noise (a ball's lower
+/// rim in its own shade, as dark as the floor behind it, shows no edge; under noise the
+/// coarse image, subsampled without smoothing, loses a few balls, and a weak response must
+/// also fit its contour within `weak_max_residual_px`). The centre and radius errors meet the
+/// bounds on still and blurred balls; under noise the step placement, which integrates the
+/// profile, is noisier than the inflection was (0.23 px against 0.14 px), and under light
+/// the centre error is at the bound.
 fn assert_reached(condition: Condition, seed: u64, reached: Bounds) {
     let m = measure(condition, seed);
     let name = condition.name();
@@ -141,9 +141,9 @@ fn assert_reached(condition: Condition, seed: u64, reached: Bounds) {
 #[test]
 fn a_still_ball_is_found_with_sub_pixel_centre_and_radius() {
     let reached = Bounds {
-        detection_rate: 0.97,
-        centre_rms_px: 0.24,
-        radius_rms_px: 0.18,
+        detection_rate: 0.965,
+        centre_rms_px: 0.135,
+        radius_rms_px: 0.12,
     };
     assert_reached(Condition::Static, 11, reached);
 }
@@ -151,9 +151,9 @@ fn a_still_ball_is_found_with_sub_pixel_centre_and_radius() {
 #[test]
 fn a_ball_blurred_by_its_motion_and_the_cameras_is_found_near_its_mean_silhouette() {
     let reached = Bounds {
-        detection_rate: 0.88,
-        centre_rms_px: 0.74,
-        radius_rms_px: 0.54,
+        detection_rate: 0.94,
+        centre_rms_px: 0.195,
+        radius_rms_px: 0.17,
     };
     assert_reached(Condition::Blur, 12, reached);
 }
@@ -161,9 +161,9 @@ fn a_ball_blurred_by_its_motion_and_the_cameras_is_found_near_its_mean_silhouett
 #[test]
 fn a_ball_under_sensor_noise_is_found_with_sub_pixel_accuracy() {
     let reached = Bounds {
-        detection_rate: 0.86,
-        centre_rms_px: 0.15,
-        radius_rms_px: 0.11,
+        detection_rate: 0.925,
+        centre_rms_px: 0.23,
+        radius_rms_px: 0.18,
     };
     assert_reached(Condition::Noise, 13, reached);
 }
@@ -172,8 +172,8 @@ fn a_ball_under_sensor_noise_is_found_with_sub_pixel_accuracy() {
 fn a_ball_under_dim_or_bright_light_and_shadows_is_found_with_sub_pixel_accuracy() {
     let reached = Bounds {
         detection_rate: 0.98,
-        centre_rms_px: 0.32,
-        radius_rms_px: 0.25,
+        centre_rms_px: 0.16,
+        radius_rms_px: 0.12,
     };
     assert_reached(Condition::Light, 14, reached);
 }
