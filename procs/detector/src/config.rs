@@ -160,8 +160,9 @@ pub struct SubpixelConfig {
     pub search_half_width_min_px: f64,
     /// Half-width of that band per pixel of radius. Default 0.3.
     pub search_half_width_fraction: f64,
-    /// Least intensity step for an edge, in grey levels, across one pixel where the
-    /// contour is searched and between the levels either side where it is placed. Default 8.
+    /// Least intensity step for an edge, in grey levels: across one pixel where the contour
+    /// is searched, and between the levels either side where it is placed at the step (all
+    /// but transitions too wide to place so). Default 8.
     pub min_edge_step: f32,
     /// Largest RMS distance of the contour points from their fitted circle, in pixels.
     /// Default 0.6: a ball's edge is circular to a fraction of a pixel even when blurred,

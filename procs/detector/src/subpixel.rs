@@ -160,14 +160,16 @@ impl Refiner {
             let t = t0 + (j as f32 + delta) * step;
             let half_transition = 0.5 * (hi - lo) as f32 * step;
             let inner_half_px = (half_transition + 0.75).max(EDGE_INNER_HALF_PX);
-            // A transition wider than the widest window is a ball smeared far along the ray
-            // by its motion: the inflection, the middle of the ramp, is the mean silhouette's
-            // edge there. A wide one's middle is its guess, a sharp one's the inflection.
+            // A wide transition (a ball smeared by its motion along the ray) has its middle
+            // for a guess, a sharp one the inflection. One wider than the widest window is
+            // placed at its middle, the mean silhouette's edge: along a ramp the slope is flat
+            // and its extremum anywhere.
+            let middle = t0 + 0.5 * (lo + hi) as f32 * step;
             let edge = if inner_half_px > EDGE_MAX_INNER_HALF_PX {
-                Some(t)
+                Some(middle)
             } else {
                 let t_guess = if half_transition > EDGE_INNER_HALF_PX {
-                    t0 + 0.5 * (lo + hi) as f32 * step
+                    middle
                 } else {
                     t
                 };
@@ -235,7 +237,8 @@ impl Refiner {
 }
 
 /// Least half-width of the window's inner part, which holds the step: the pixel a sharp step
-/// is blurred over by area sampling and interpolation, and a margin for the guess.
+/// is blurred over by area sampling and interpolation, and a margin for the guess. Inner parts
+/// are rounded to whole samples (this one to 1.5 px).
 const EDGE_INNER_HALF_PX: f32 = 1.25;
 /// Widest inner part, for a step blurred over up to about 14 px (a 45 px ball rising off a
 /// bounce at 7 m/s, 1.5 m away, in a 2 ms exposure); the samples it takes.
@@ -415,9 +418,13 @@ mod tests {
     /// 16×16 grid per pixel, over a background of 60 grey levels; `inside(ρ)` is the disk's
     /// intensity at the distance ρ from its centre.
     fn disk(radius: f64, inside: impl Fn(f64) -> f64) -> (Vec<u8>, (f64, f64)) {
-        const N: usize = 64;
+        radial::<64>(radius, inside)
+    }
+
+    /// As [`disk`] on an N×N image, the centre 0.3 px right of and 0.4 px above its middle.
+    fn radial<const N: usize>(radius: f64, inside: impl Fn(f64) -> f64) -> (Vec<u8>, (f64, f64)) {
         const SUB: usize = 16;
-        let centre = (31.3, 32.6);
+        let centre = ((N / 2) as f64 - 0.7, (N / 2) as f64 + 0.6);
         let mut pixels = vec![0u8; N * N];
         for (i, p) in pixels.iter_mut().enumerate() {
             let (x, y) = ((i % N) as f64, (i / N) as f64);
@@ -451,6 +458,25 @@ mod tests {
                 "at {theta:.2} rad: {edge} px against {radius}"
             );
         }
+    }
+
+    #[test]
+    fn a_ramp_too_wide_for_the_step_window_is_placed_at_its_middle() {
+        // A ball smeared by its motion in every direction: 240 grey levels out to 30 px, then
+        // a ramp to the background's 60 at 50 px, whose middle, 40 px, is the edge.
+        let (pixels, (xc, yc)) = radial::<128>(50.0, |rho| 240.0 - 9.0 * (rho - 30.0).max(0.0));
+        let image = GreyImage::new(&pixels, 128, 128, 128).unwrap();
+        let config = SubpixelConfig::default();
+        let mut sut = Refiner::new(&config, 42);
+        let refined = sut
+            .refine(&image, xc.round(), yc.round(), 41.0, 1.0)
+            .expect("the ramp is circular");
+        let c = refined.circle;
+        assert!((c.radius_px - 40.0).abs() < 0.3, "{c:?}");
+        assert!(
+            (c.x_px - xc).hypot(c.y_px - yc) < 0.3,
+            "{c:?} against ({xc}, {yc})"
+        );
     }
 
     #[test]
