@@ -126,9 +126,10 @@ impl Refiner {
             }));
             // Slope over one pixel, centred on each sample; its extremum is the inflection.
             let p = &self.profile;
+            let slope = |i: usize| (p[i + hb] - p[i - hb]).abs();
             let mut best = (0usize, 0.0f32);
             for j in hb..samples - hb {
-                let d = (p[j + hb] - p[j - hb]).abs();
+                let d = slope(j);
                 if d > best.1 {
                     best = (j, d);
                 }
@@ -138,8 +139,7 @@ impl Refiner {
             if d < min_slope || j <= hb || j + hb + 1 >= samples {
                 continue;
             }
-            let dm = (p[j - 1 + hb] - p[j - 1 - hb]).abs();
-            let dp = (p[j + 1 + hb] - p[j + 1 - hb]).abs();
+            let (dm, dp) = (slope(j - 1), slope(j + 1));
             // Vertex of the parabola through the three slopes around the extremum.
             let curvature = dm - 2.0 * d + dp;
             let delta = if curvature < 0.0 {
@@ -149,7 +149,6 @@ impl Refiner {
             };
             // The transition: where the slope keeps at least half its peak. A blurred edge's
             // is wider than the pixel a sharp one's spans.
-            let slope = |i: usize| (p[i + hb] - p[i - hb]).abs();
             let (mut lo, mut hi) = (j, j);
             while lo > hb && slope(lo - 1) >= 0.5 * d {
                 lo -= 1;
@@ -320,11 +319,10 @@ fn step_edge(
         return None;
     }
     let (first, last) = (k - 1, n - k);
-    let mut area = 0.0;
-    for j in first..last {
-        let o = |j: usize| p[j] - (outer_level + outer_slope * offset(j));
-        area += 0.5 * (o(j) + o(j + 1)) * STEP_PX;
-    }
+    let above_outer = |j: usize| p[j] - (outer_level + outer_slope * offset(j));
+    let area = (first..last)
+        .map(|j| 0.5 * (above_outer(j) + above_outer(j + 1)) * STEP_PX)
+        .sum::<f32>();
     // ∫ₐᵉ D = D(a)·u + d1·u²/2 = area with u = e − a, solved in the form that stays exact as
     // d1 → 0; signs folded so that the step is positive.
     let a = offset(first);
@@ -414,15 +412,10 @@ fn solve3(m: [[f64; 3]; 3], b: [f64; 3]) -> Option<[f64; 3]> {
 mod tests {
     use super::*;
 
-    /// A 64×64 image of a disk of radius `radius` centred at (31.3, 32.6), area-sampled on a
-    /// 16×16 grid per pixel, over a background of 60 grey levels; `inside(ρ)` is the disk's
-    /// intensity at the distance ρ from its centre.
-    fn disk(radius: f64, inside: impl Fn(f64) -> f64) -> (Vec<u8>, (f64, f64)) {
-        radial::<64>(radius, inside)
-    }
-
-    /// As [`disk`] on an N×N image, the centre 0.3 px right of and 0.4 px above its middle.
-    fn radial<const N: usize>(radius: f64, inside: impl Fn(f64) -> f64) -> (Vec<u8>, (f64, f64)) {
+    /// An N×N image of a disk of radius `radius` centred 0.7 px left of and 0.6 px below its
+    /// middle, area-sampled on a 16×16 grid per pixel, over a background of 60 grey levels;
+    /// `inside(ρ)` is the disk's intensity at the distance ρ from its centre.
+    fn disk<const N: usize>(radius: f64, inside: impl Fn(f64) -> f64) -> (Vec<u8>, (f64, f64)) {
         const SUB: usize = 16;
         let centre = ((N / 2) as f64 - 0.7, (N / 2) as f64 + 0.6);
         let mut pixels = vec![0u8; N * N];
@@ -446,7 +439,7 @@ mod tests {
         // background with a step of 40: the slope's extremum lies inside the ball. Placed
         // within 0.06 px (0.005–0.058 here; without the shading −0.02 to +0.006).
         let radius = 14.37;
-        let (pixels, (xc, yc)) = disk(radius, |rho| 100.0 + 12.0 * (radius - rho));
+        let (pixels, (xc, yc)) = disk::<64>(radius, |rho| 100.0 + 12.0 * (radius - rho));
         let image = GreyImage::new(&pixels, 64, 64, 64).unwrap();
         for k in 0..16 {
             let theta = std::f32::consts::TAU * k as f32 / 16.0;
@@ -464,7 +457,7 @@ mod tests {
     fn a_ramp_too_wide_for_the_step_window_is_placed_at_its_middle() {
         // A ball smeared by its motion in every direction: 240 grey levels out to 30 px, then
         // a ramp to the background's 60 at 50 px, whose middle, 40 px, is the edge.
-        let (pixels, (xc, yc)) = radial::<128>(50.0, |rho| 240.0 - 9.0 * (rho - 30.0).max(0.0));
+        let (pixels, (xc, yc)) = disk::<128>(50.0, |rho| 240.0 - 9.0 * (rho - 30.0).max(0.0));
         let image = GreyImage::new(&pixels, 128, 128, 128).unwrap();
         let config = SubpixelConfig::default();
         let mut sut = Refiner::new(&config, 42);
@@ -482,7 +475,7 @@ mod tests {
     #[test]
     fn a_kink_without_a_step_gives_no_edge() {
         // The terminator: shading that falls to the background's level and stays there.
-        let (pixels, (xc, yc)) = disk(14.37, |rho| 60.0 + 12.0 * (9.0 - rho).max(0.0));
+        let (pixels, (xc, yc)) = disk::<64>(14.37, |rho| 60.0 + 12.0 * (9.0 - rho).max(0.0));
         let image = GreyImage::new(&pixels, 64, 64, 64).unwrap();
         for t_guess in [8.5f32, 9.0, 9.5] {
             let edge = step_edge(
