@@ -22,16 +22,17 @@ fn select(c: &mut Criterion) {
     let v0 = common::aim(&model, p0, Point3::new(1.3, 0.0, 1.35), 1.0);
     let launch = BallState::launch(p0, v0);
     let ready = JointVector::from([0.0, 0.8, -0.5, 0.0, -0.3, 0.0, 0.0]);
+    let at_rest = JointVector::zeros();
     let camera = CameraMotion {
         position_in_world: Point3::from(robot.world_from_camera(&ready).translation.vector),
         velocity_in_world: Vector3::zeros(),
     };
     let mut sut = CatchSelector::new(robot.clone(), SelectionConfig::default());
     let first = sut
-        .select(&model, &launch, 0.4, 2.0, &ready, &camera)
+        .select(&model, &launch, 0.4, 2.0, &ready, &at_rest, &camera)
         .expect("a catch point on the bench's throw");
     c.bench_function("select/first_from_the_ready_pose", |b| {
-        b.iter(|| black_box(sut.select(&model, &launch, 0.4, 2.0, &ready, &camera)))
+        b.iter(|| black_box(sut.select(&model, &launch, 0.4, 2.0, &ready, &at_rest, &camera)))
     });
     // Half-way there: the joints between the ready pose and the catch's.
     let on_the_way = (ready + first.q) * 0.5;
@@ -40,7 +41,7 @@ fn select(c: &mut Criterion) {
         velocity_in_world: Vector3::zeros(),
     };
     c.bench_function("select/on_the_way", |b| {
-        b.iter(|| black_box(sut.select(&model, &launch, 0.6, 2.0, &on_the_way, &moving)))
+        b.iter(|| black_box(sut.select(&model, &launch, 0.6, 2.0, &on_the_way, &at_rest, &moving)))
     });
 }
 

@@ -31,6 +31,16 @@
 //! candidates that need none for the acceleration: those whose cubic, with the reduced arrival
 //! velocity `v̄×`, stays within `a_max` (the velocity's own scaling, `‖v×‖/v_max` ≈ 12 for a
 //! thrown ball, would otherwise rule out every candidate).
+//!
+//! **The joints too.** A camera's cubic within `a_max` can still ask more of the shoulder and the
+//! elbow than they give, when the catch pose turns the camera far from where it looks now: in
+//! the closed loop those axes then sat at their acceleration limits through the whole catch,
+//! the rotation came out opposite to the one asked and the camera arrived centimetres off.
+//! A candidate is therefore in time only if the joint-space cubic from the joints' current
+//! positions and velocities to its `q`, at rest after the same time, also keeps every axis
+//! within `joint_acceleration_share` of its acceleration limit. Over the 60 flying throws from
+//! throw 100 of the default scenario (`monocatch eval --class flying --first 100 --throws 60`)
+//! this took the catches from 44 to 50, and over the first 30 from 25 to 26.
 
 use nalgebra::{Point3, Unit, Vector3};
 use serde::{Deserialize, Serialize};
@@ -67,6 +77,9 @@ pub struct SelectionConfig {
     /// `v_max`, the camera's largest linear velocity at the catch (m/s): the controller's
     /// reduced catch velocity, 0.5.
     pub max_velocity_mps: f64,
+    /// Share of each axis's acceleration limit the joint-space cubic to a candidate may use
+    /// (module docs): 0.85, the controller's own `joint_acceleration_share`.
+    pub joint_acceleration_share: f64,
     /// How far ahead the path is searched (s since `t₀`).
     pub horizon_secs: f64,
     /// A catch this close (s) is not moved again: the arm is on its way to it.
@@ -85,6 +98,7 @@ impl Default for SelectionConfig {
             min_lead_secs: 0.1,
             max_acceleration_mps2: 10.0,
             max_velocity_mps: 0.5,
+            joint_acceleration_share: 0.85,
             horizon_secs: 3.0,
             commit_secs: 0.25,
         }
@@ -113,6 +127,10 @@ pub struct CatchPoint {
     pub scaled_time_secs: f64,
     /// `v̄×`, the camera's velocity on arrival after velocity scaling (m/s).
     pub arrival_velocity_in_world: Vector3<f64>,
+    /// The largest share of the acceleration allowed that the move to it asks for: of `a_max`
+    /// by the camera's cubic, of the joints' share of their limits by the joints' cubic. At most
+    /// 1 when the arm gets there in time (module docs).
+    pub acceleration_ratio: f64,
 }
 
 /// Why no catch point was found.
@@ -150,7 +168,8 @@ struct Candidate {
     q: JointVector,
     manipulability: f64,
     joint_limit_distance: f64,
-    /// Peak acceleration of the camera's cubic to it over `a_max`: in time when at most 1.
+    /// Peak acceleration of the camera's cubic to it over `a_max`, or of the joints' cubic over
+    /// their share of the limits if larger: in time when at most 1.
     acceleration_ratio: f64,
 }
 
@@ -186,9 +205,10 @@ impl CatchSelector {
     /// Picks the catch point on the flight from its launch state `launch` (V-E), searching from
     /// `now_secs + min_lead_secs` to `horizon_secs`, CLIK warm-started from `q_now`.
     ///
-    /// The quality `Q` decides among the candidates the camera reaches in time from its state
-    /// `camera` (module docs): a better-conditioned point the arm reaches late is a miss. When
-    /// no candidate is reached in time, the one needing the least acceleration is taken.
+    /// The quality `Q` decides among the candidates the arm reaches in time from its joints
+    /// `q_now`, `q_dot_now` and its camera's state `camera` (module docs): a better-conditioned
+    /// point the arm reaches late is a miss. When no candidate is reached in time, the one
+    /// needing the least acceleration is taken.
     #[allow(clippy::too_many_arguments)] // the paper's inputs, each distinct
     pub fn select(
         &mut self,
@@ -197,9 +217,11 @@ impl CatchSelector {
         now_secs: f64,
         horizon_secs: f64,
         q_now: &JointVector,
+        q_dot_now: &JointVector,
         camera: &CameraMotion,
     ) -> Result<CatchPoint, SelectionError> {
         let config = self.config;
+        let joint_acceleration = self.robot.acceleration_max() * config.joint_acceleration_share;
         let centre = Point3::from(Vector3::from(config.workspace_centre_in_world));
         let step = config.step_secs.max(1e-3);
         // The first candidate can be far from the arm's pose: more steps than the warm starts
@@ -271,6 +293,8 @@ impl CatchSelector {
             }
             q_warm = solution.q;
             let acceleration = planned_peak_acceleration(to_go, camera, &camera_in_world, &arrival);
+            let joint_ratio =
+                joint_acceleration_ratio(to_go, q_now, q_dot_now, &solution.q, &joint_acceleration);
             self.candidates.push(Candidate {
                 time_secs: state.time_secs,
                 ball_in_world: state.position,
@@ -280,7 +304,7 @@ impl CatchSelector {
                 q: solution.q,
                 manipulability: self.robot.manipulability(&solution.q),
                 joint_limit_distance: self.robot.joint_limit_distance(&solution.q),
-                acceleration_ratio: acceleration / config.max_acceleration_mps2,
+                acceleration_ratio: (acceleration / config.max_acceleration_mps2).max(joint_ratio),
             });
         }
         let max_manipulability = self
@@ -323,8 +347,30 @@ impl CatchSelector {
             quality: quality(best),
             scaled_time_secs: now_secs + scaled,
             arrival_velocity_in_world: arrival,
+            acceleration_ratio: best.acceleration_ratio,
         })
     }
+}
+
+/// The largest, over the axes, of the peak acceleration of the joint-space cubic from `q`,
+/// `q_dot` now to `target` at rest after `t`, over that axis's `max_acceleration`. As for the
+/// camera's cubic, each axis peaks at an end: `q̈(0) = (6·Δ − 4·t·q̇₀)/t²`,
+/// `q̈(t) = (−6·Δ + 2·t·q̇₀)/t²`.
+pub fn joint_acceleration_ratio(
+    t: f64,
+    q: &JointVector,
+    q_dot: &JointVector,
+    target: &JointVector,
+    max_acceleration: &JointVector,
+) -> f64 {
+    let mut worst = 0.0_f64;
+    for axis in 0..q.len() {
+        let delta = target[axis] - q[axis];
+        let start = (6.0 * delta - 4.0 * t * q_dot[axis]) / (t * t);
+        let end = (-6.0 * delta + 2.0 * t * q_dot[axis]) / (t * t);
+        worst = worst.max(start.abs().max(end.abs()) / max_acceleration[axis]);
+    }
+    worst
 }
 
 /// Most candidates one selection solves: 3 s of path at the default 10 ms step.

@@ -422,6 +422,7 @@ impl Tracker {
                     now_secs,
                     config.horizon_secs,
                     &q,
+                    &q_dot,
                     &camera,
                 ) {
                     Ok(chosen) => chosen.time_secs,

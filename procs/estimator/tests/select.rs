@@ -4,7 +4,8 @@
 mod common;
 
 use estimator::select::{
-    CameraMotion, CatchSelector, SelectionConfig, planned_peak_acceleration, scale_time,
+    CameraMotion, CatchSelector, SelectionConfig, joint_acceleration_ratio,
+    planned_peak_acceleration, scale_time,
 };
 use nalgebra::{Point3, Vector3};
 use proptest::prelude::*;
@@ -26,41 +27,51 @@ fn ready() -> (SmartSixOnTrack, JointVector, CameraMotion) {
 fn selected_catch_points_are_reachable_within_joint_limits_and_on_the_path() {
     let (robot, q_start, camera) = ready();
     let model = common::model();
+    let at_rest = JointVector::zeros();
+    let config = SelectionConfig::default();
+    // The same selection with the joints' cubic left out (a share no move exceeds).
+    let cartesian_only = SelectionConfig {
+        joint_acceleration_share: 1e9,
+        ..config
+    };
+    let joints_share = robot.acceleration_max() * config.joint_acceleration_share;
     // Throws from 6–7 m through the front of the workspace at chest height, as the cell's
     // thrower makes them (the estimator's synthetic throws aim lower, at the arm's feet).
-    let mut selected = 0;
+    let (mut selected, mut in_time, mut moved_by_the_joints) = (0, 0, 0);
     for k in 0..12 {
         let p0 = Point3::new(6.0 + 0.1 * k as f64, -0.3 + 0.05 * k as f64, 1.8);
         let through = Point3::new(1.3, 0.2 - 0.04 * k as f64, 1.2 + 0.03 * k as f64);
         let v0 = common::aim(&model, p0, through, 0.9 + 0.02 * k as f64);
-        let config = SelectionConfig::default();
+        let launch = BallState::launch(p0, v0);
         let now = 0.4;
         let mut sut = CatchSelector::new(robot.clone(), config);
-        let Ok(chosen) = sut.select(
-            &model,
-            &BallState::launch(p0, v0),
-            now,
-            2.0,
-            &q_start,
-            &camera,
-        ) else {
+        let Ok(chosen) = sut.select(&model, &launch, now, 2.0, &q_start, &at_rest, &camera) else {
             continue;
         };
         selected += 1;
-        // The arm gets there in time: the camera's cubic to it, arriving at the reduced
-        // velocity, stays within a_max.
+        // What the arm is asked for: the camera's cubic to the catch, arriving at the reduced
+        // velocity, against a_max, and the joints' cubic against their share of the limits.
         let arrival = chosen.ball_velocity_in_world
             * (config.max_velocity_mps / chosen.ball_velocity_in_world.norm()).min(1.0);
-        let peak = planned_peak_acceleration(
-            chosen.time_secs - now,
-            &camera,
-            &chosen.camera_in_world,
-            &arrival,
-        );
+        let to_go = chosen.time_secs - now;
+        let peak = planned_peak_acceleration(to_go, &camera, &chosen.camera_in_world, &arrival);
+        let joints = joint_acceleration_ratio(to_go, &q_start, &at_rest, &chosen.q, &joints_share);
+        let asked = (peak / config.max_acceleration_mps2).max(joints);
         assert!(
-            peak <= config.max_acceleration_mps2 * (1.0 + 1e-9),
-            "{peak} m/s²"
+            (asked - chosen.acceleration_ratio).abs() < 1e-9,
+            "{asked} {chosen:?}"
         );
+        if chosen.acceleration_ratio <= 1.0 {
+            in_time += 1;
+        }
+        let without = CatchSelector::new(robot.clone(), cartesian_only)
+            .select(&model, &launch, now, 2.0, &q_start, &at_rest, &camera)
+            .unwrap();
+        let joints_without =
+            joint_acceleration_ratio(to_go, &q_start, &at_rest, &without.q, &joints_share);
+        if chosen.acceleration_ratio <= 1.0 && joints_without > 1.0 {
+            moved_by_the_joints += 1;
+        }
         robot.check_positions(&chosen.q).unwrap();
         let pose = robot.world_from_camera(&chosen.q);
         let reached = Point3::from(pose.translation.vector);
@@ -68,9 +79,7 @@ fn selected_catch_points_are_reachable_within_joint_limits_and_on_the_path() {
         let axis = pose.rotation * Vector3::z();
         assert!(axis.dot(&chosen.approach_in_world) > 1.0 - 1e-6);
         // The ball is on the true path at t×, in front of the camera along the axis.
-        let truth = model
-            .state_at(&BallState::launch(p0, v0), chosen.time_secs)
-            .unwrap();
+        let truth = model.state_at(&launch, chosen.time_secs).unwrap();
         assert!((truth.position - chosen.ball_in_world).norm() < 1e-9);
         let in_front = pose.inverse_transform_point(&chosen.ball_in_world);
         assert!(
@@ -85,6 +94,15 @@ fn selected_catch_points_are_reachable_within_joint_limits_and_on_the_path() {
     assert!(
         selected >= 10,
         "{selected} of 12 throws through the front had a catch point"
+    );
+    // From rest 0.4 s after release the joints reach the first throws' catches only late
+    // (the least demanding is taken); the rest are reached in time.
+    assert!(in_time >= 8, "{in_time} of {selected} catches in time");
+    // Where the camera's cubic alone would choose a catch the joints cannot reach in time,
+    // the selection takes one they can.
+    assert!(
+        moved_by_the_joints >= 1,
+        "the joints' cubic changed no choice"
     );
 }
 
@@ -104,7 +122,15 @@ fn a_catch_after_a_bounce_faces_the_bounce_point_and_is_reached_by_the_bounce() 
         let launch = BallState::launch(p0, v0);
         let now = 0.1;
         let mut sut = CatchSelector::new(robot.clone(), config);
-        let Ok(chosen) = sut.select(&model, &launch, now, 2.0, &q_start, &camera) else {
+        let Ok(chosen) = sut.select(
+            &model,
+            &launch,
+            now,
+            2.0,
+            &q_start,
+            &JointVector::zeros(),
+            &camera,
+        ) else {
             continue;
         };
         let truth = model.state_at(&launch, chosen.time_secs).unwrap();
@@ -186,6 +212,25 @@ proptest! {
         let peak = planned_peak_acceleration(t, &camera, &Point3::from(Vector3::from(p1)), &Vector3::from(v1));
         let sampled = sampled_peak_acceleration(t, p0.into(), v0.into(), p1.into(), v1.into());
         prop_assert!((peak - sampled).abs() <= 1e-9 * peak.max(1.0));
+    }
+
+    #[test]
+    fn the_joint_ratio_is_the_joint_cubics_largest_acceleration_over_its_limit(
+        t in 0.1..1.5f64,
+        q in prop::array::uniform7(-2.0..2.0f64),
+        q_dot in prop::array::uniform7(-3.0..3.0f64),
+        target in prop::array::uniform7(-2.0..2.0f64),
+    ) {
+        let max = SmartSixOnTrack::default().acceleration_max();
+        let ratio = joint_acceleration_ratio(t, &q.into(), &q_dot.into(), &target.into(), &max);
+        let axis = |v: f64| Vector3::new(v, 0.0, 0.0);
+        let sampled = (0..7)
+            .map(|i| {
+                sampled_peak_acceleration(t, axis(q[i]), axis(q_dot[i]), axis(target[i]), Vector3::zeros())
+                    / max[i]
+            })
+            .fold(0.0, f64::max);
+        prop_assert!((ratio - sampled).abs() <= 1e-9 * ratio.max(1.0));
     }
 
     #[test]
