@@ -81,7 +81,7 @@ impl Refiner {
             // gains its rays' origin, the previous fit's centre.
             let half = half_width_px(&self.config, current.radius_px);
             self.contour_points(image, &current, half);
-            let (fitted, rms) = self.fit_with_rejection()?;
+            let (fitted, rms) = self.fit_with_rejection(&current)?;
             residual_rms_px = rms;
             // The contour was searched in a band of ±half around the guess: a fit outside it
             // was driven by something else than this circle.
@@ -112,11 +112,16 @@ impl Refiner {
         let min_slope = self.config.min_edge_step;
         // Half-base of the one-pixel difference, in samples.
         let hb = (0.5 / step).round() as usize;
-        let t_end = t0 + (samples - 1) as f32 * step;
         for &(c, s) in &self.cos_sin {
-            // The ray is a segment: both ends inside the image put every sample inside.
+            // The image is convex, so the samples inside it are the ray's first ones: a ball
+            // near the border keeps the part of its band that the image holds, and the edge
+            // is still found where a step's levels either side are inside.
             let inside = |t: f32| image.interpolable(xc + t * c, yc + t * s);
-            if !(inside(t0) && inside(t_end)) {
+            let mut samples = samples;
+            while samples > 0 && !inside(t0 + (samples - 1) as f32 * step) {
+                samples -= 1;
+            }
+            if samples < 2 * hb + 3 || !inside(t0) {
                 continue;
             }
             self.profile.clear();
@@ -183,14 +188,59 @@ impl Refiner {
         }
     }
 
+    /// Drops the contour points whose distance from `circle` departs from the median of
+    /// those distances by more than `rejection_factor` robust standard deviations (1.4826 ×
+    /// their median absolute deviation) and by more than `floor_px`, until none is dropped.
+    /// Returns whether any was.
+    fn drop_far_from(&mut self, circle: &FittedCircle, floor_px: f64) -> bool {
+        let residual =
+            |&(x, y): &(f64, f64)| (x - circle.x_px).hypot(y - circle.y_px) - circle.radius_px;
+        let before = self.points.len();
+        loop {
+            let n = self.points.len();
+            if n < 3 {
+                break;
+            }
+            let d = &mut self.residuals;
+            d.clear();
+            d.extend(self.points.iter().map(residual));
+            let median = *d.select_nth_unstable_by(n / 2, f64::total_cmp).1;
+            for v in d.iter_mut() {
+                *v = (*v - median).abs();
+            }
+            let mad = *d.select_nth_unstable_by(n / 2, f64::total_cmp).1;
+            let gate = (self.config.rejection_factor * 1.4826 * mad).max(floor_px);
+            self.points.retain(|p| (residual(p) - median).abs() <= gate);
+            if self.points.len() == n {
+                break;
+            }
+        }
+        self.points.len() < before
+    }
+
     /// The algebraic circle fit of the points, repeated without the points whose distance
     /// from the circle departs from the mean by more than `rejection_factor` standard
     /// deviations, until no point is rejected. Returns the circle and the RMS distance of
     /// the kept points from it.
-    fn fit_with_rejection(&mut self) -> Option<(FittedCircle, f64)> {
+    ///
+    /// Where a ball's rim shows no step (its lower rim in its own shade, as dark as the floor
+    /// behind it) the ray finds the next step out, the ball's shadow or the background, 1–9
+    /// px beyond the rim. A few such points pull the least-squares circle a pixel or more off
+    /// and widen the standard deviation so much that this rejection keeps them all. So the
+    /// points far from the rest are dropped first by a robust gate ([`Self::drop_far_from`]):
+    /// against the `guess`, which the integer search places within a pixel or so, with a
+    /// floor of [`GUESS_GATE_FLOOR_PX`], then against each fit, with [`FIT_GATE_FLOOR_PX`].
+    fn fit_with_rejection(&mut self, guess: &FittedCircle) -> Option<(FittedCircle, f64)> {
         let min_points = self.config.min_points.max(3);
-        if self.points.len() < min_points {
-            return None;
+        self.drop_far_from(guess, GUESS_GATE_FLOOR_PX);
+        loop {
+            if self.points.len() < min_points {
+                return None;
+            }
+            let circle = fit_circle(&self.points)?;
+            if !self.drop_far_from(&circle, FIT_GATE_FLOOR_PX) {
+                break;
+            }
         }
         loop {
             let circle = fit_circle(&self.points)?;
@@ -234,6 +284,13 @@ impl Refiner {
         }
     }
 }
+
+/// Least gate against the integer guess, in pixels: twice its own error, which moves true
+/// contour points up to that far apart in their distance from the guess's circle.
+const GUESS_GATE_FLOOR_PX: f64 = 2.0;
+/// Least gate against a fit, in pixels: no point within it of the rest is dropped by the
+/// robust gate, whatever their spread (the rejection by the standard deviation follows).
+const FIT_GATE_FLOOR_PX: f64 = 0.5;
 
 /// Least half-width of the window's inner part, which holds the step: the pixel a sharp step
 /// is blurred over by area sampling and interpolation, and a margin for the guess. Inner parts
@@ -523,10 +580,117 @@ mod tests {
             let ri = if i % 12 == 0 { r + 3.0 } else { r };
             sut.points.push((xc + ri * t.cos(), yc + ri * t.sin()));
         }
-        let (fitted, rms) = sut.fit_with_rejection().unwrap();
+        let guess = FittedCircle {
+            x_px: 30.0,
+            y_px: 21.0,
+            radius_px: 11.0,
+        };
+        let (fitted, rms) = sut.fit_with_rejection(&guess).unwrap();
         assert_eq!(sut.points.len(), 44);
         assert!(rms < 1e-9);
         assert!((fitted.x_px - xc).abs() < 1e-9 && (fitted.y_px - yc).abs() < 1e-9);
         assert!((fitted.radius_px - r).abs() < 1e-9);
+    }
+
+    /// The exact contour of the circle `(xc, yc, r)` over the upper half of the image and a
+    /// little more (image y points down), 25 of 48 directions, and `extra` more points at the
+    /// given angles (degrees) and distances from the centre.
+    fn upper_arc_and(xc: f64, yc: f64, r: f64, extra: &[(f64, f64)]) -> Vec<(f64, f64)> {
+        let at = |degrees: f64, rho: f64| {
+            let t = degrees.to_radians();
+            (xc + rho * t.cos(), yc + rho * t.sin())
+        };
+        (0..48)
+            .map(|i| 7.5 * f64::from(i))
+            .filter(|&a| a == 0.0 || a >= 180.0)
+            .map(|a| at(a, r))
+            .chain(extra.iter().map(|&(a, rho)| at(a, rho)))
+            .collect()
+    }
+
+    #[test]
+    fn steps_found_beyond_a_shadowed_rim_do_not_pull_the_fit() {
+        // A ball's lower rim as dark as the floor: three rays there find the shadow's edge
+        // 4.5 px out. The rejection by the standard deviation alone keeps them all and puts
+        // the centre 2.1 px low; the robust gates drop exactly those three.
+        let (xc, yc, r) = (30.25, 40.75, 20.3);
+        let config = SubpixelConfig::default();
+        let mut sut = Refiner::new(&config, 30);
+        sut.points = upper_arc_and(
+            xc,
+            yc,
+            r,
+            &[(82.5, r + 4.5), (90.0, r + 4.5), (97.5, r + 4.5)],
+        );
+        let guess = FittedCircle {
+            x_px: 30.0,
+            y_px: 41.0,
+            radius_px: 20.0,
+        };
+        let (fitted, rms) = sut.fit_with_rejection(&guess).unwrap();
+        assert_eq!(sut.points.len(), 25);
+        assert!(rms < 1e-9, "{rms}");
+        assert!(
+            (fitted.x_px - xc).hypot(fitted.y_px - yc) < 1e-9,
+            "{fitted:?}"
+        );
+        assert!((fitted.radius_px - r).abs() < 1e-9, "{fitted:?}");
+    }
+
+    #[test]
+    fn the_gate_keeps_a_one_sided_contour_against_a_guess_a_pixel_off() {
+        // The guess 0.8 px off the centre and 0.5 px in radius moves the contour's distances
+        // from its circle by up to 1.3 px, most of them one way: none is an outlier.
+        let (xc, yc, r) = (30.25, 40.75, 20.3);
+        let config = SubpixelConfig::default();
+        let mut sut = Refiner::new(&config, 30);
+        sut.points = upper_arc_and(xc, yc, r, &[(60.0, r), (120.0, r)]);
+        let guess = FittedCircle {
+            x_px: 30.0,
+            y_px: 40.0,
+            radius_px: 19.8,
+        };
+        let (fitted, _) = sut.fit_with_rejection(&guess).unwrap();
+        assert_eq!(sut.points.len(), 27);
+        assert!(
+            (fitted.x_px - xc).hypot(fitted.y_px - yc) < 1e-9,
+            "{fitted:?}"
+        );
+    }
+
+    #[test]
+    fn a_ball_near_the_border_keeps_the_contour_points_the_image_holds() {
+        // The top of a 30 px disk 2.3 px below the image's first row: the band searched
+        // around the radius, ±9 px, runs out of the image for the rays within 34° of straight
+        // up, but the step and the levels either side of it are inside for all but the
+        // steepest three.
+        let radius = 30.3;
+        let (pixels, (xc, yc)) = disk::<96>(radius, |rho| 100.0 + 2.0 * (radius - rho));
+        let top_row = 16;
+        let image = GreyImage::new(&pixels[96 * top_row..], 96, 96 - top_row, 96).unwrap();
+        let yc = yc - top_row as f64;
+        assert!((yc - radius - 2.3).abs() < 0.01, "{yc}");
+        let config = SubpixelConfig::default();
+        let mut sut = Refiner::new(&config, 40);
+        let guess = FittedCircle {
+            x_px: xc.round(),
+            y_px: yc.round(),
+            radius_px: 30.0,
+        };
+        sut.contour_points(&image, &guess, half_width_px(&config, 30.0));
+        assert!(
+            sut.points.len() >= 44,
+            "{} of 48 directions",
+            sut.points.len()
+        );
+        let refined = sut
+            .refine(&image, guess.x_px, guess.y_px, 30.0, 0.6)
+            .expect("the ball is in view");
+        let c = refined.circle;
+        assert!(
+            (c.x_px - xc).hypot(c.y_px - yc) < 0.1,
+            "{c:?} against ({xc}, {yc})"
+        );
+        assert!((c.radius_px - radius).abs() < 0.1, "{c:?}");
     }
 }

@@ -107,13 +107,14 @@ struct Bounds {
 ///
 /// The bounds are NOT all met yet on the cell's rendered frames with the whole-frame
 /// search over 8–40 px. The detection rate is short of 99.5 % everywhere: the detector misses
-/// 3.5 % of still balls, 6 % of blurred ones and 7.5 % under 2–6 DN of noise (a ball's lower
-/// rim in its own shade, as dark as the floor behind it, shows no edge; under noise the
-/// coarse image, subsampled without smoothing, loses a few balls, and a weak response must
-/// also fit its contour within `weak_max_residual_px`). The centre and radius errors meet the
-/// bounds on still and blurred balls; under noise the step placement, which integrates the
-/// profile, is noisier than the inflection was (0.23 px against 0.14 px), and under light
-/// the centre error is at the bound.
+/// 1.5 % of still balls, 3.5 % of blurred ones and 4 % under 2–6 DN of noise. Most of the
+/// misses are balls lit from above whose lower half is as dark as the floor behind it: the lit
+/// cap alone reads as a smaller circle, its terminator as its lower rim. Under noise the
+/// coarse image, subsampled without smoothing, loses a few more, and a weak response must
+/// also fit its contour within `weak_max_residual_px`. The centre and radius errors meet the
+/// bounds on still balls and under light; on blurred balls the centre error is 0.19 px, and
+/// under noise the step placement, which integrates the profile, is noisier than the
+/// inflection was (0.21 px against 0.14 px).
 fn assert_reached(condition: Condition, seed: u64, reached: Bounds) {
     let m = measure(condition, seed);
     let name = condition.name();
@@ -141,7 +142,7 @@ fn assert_reached(condition: Condition, seed: u64, reached: Bounds) {
 #[test]
 fn a_still_ball_is_found_with_sub_pixel_centre_and_radius() {
     let reached = Bounds {
-        detection_rate: 0.965,
+        detection_rate: 0.985,
         centre_rms_px: 0.135,
         radius_rms_px: 0.12,
     };
@@ -151,7 +152,7 @@ fn a_still_ball_is_found_with_sub_pixel_centre_and_radius() {
 #[test]
 fn a_ball_blurred_by_its_motion_and_the_cameras_is_found_near_its_mean_silhouette() {
     let reached = Bounds {
-        detection_rate: 0.94,
+        detection_rate: 0.965,
         centre_rms_px: 0.195,
         radius_rms_px: 0.17,
     };
@@ -161,9 +162,9 @@ fn a_ball_blurred_by_its_motion_and_the_cameras_is_found_near_its_mean_silhouett
 #[test]
 fn a_ball_under_sensor_noise_is_found_with_sub_pixel_accuracy() {
     let reached = Bounds {
-        detection_rate: 0.925,
-        centre_rms_px: 0.23,
-        radius_rms_px: 0.18,
+        detection_rate: 0.96,
+        centre_rms_px: 0.22,
+        radius_rms_px: 0.175,
     };
     assert_reached(Condition::Noise, 13, reached);
 }
@@ -171,9 +172,9 @@ fn a_ball_under_sensor_noise_is_found_with_sub_pixel_accuracy() {
 #[test]
 fn a_ball_under_dim_or_bright_light_and_shadows_is_found_with_sub_pixel_accuracy() {
     let reached = Bounds {
-        detection_rate: 0.98,
-        centre_rms_px: 0.16,
-        radius_rms_px: 0.12,
+        detection_rate: 0.99,
+        centre_rms_px: 0.15,
+        radius_rms_px: 0.115,
     };
     assert_reached(Condition::Light, 14, reached);
 }
