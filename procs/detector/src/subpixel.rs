@@ -57,9 +57,9 @@ impl Refiner {
     }
 
     /// Refines the circle at centre `(x_px, y_px)` with radius `radius_px` (the integer
-    /// detection). Returns `None` when too few contour points are found, when they lie
-    /// farther from their circle than `max_residual_px` (RMS), or when the fit leaves the
-    /// searched band: then no circular edge is there.
+    /// detection). Returns `None` when too few contour points are found or agree on a circle,
+    /// when they lie farther from their circle than `max_residual_px` (RMS), or when the fit
+    /// leaves the searched band: then no circular edge is there.
     pub fn refine(
         &mut self,
         image: &GreyImage<'_>,
@@ -193,8 +193,6 @@ impl Refiner {
     /// their median absolute deviation) and by more than `floor_px`, until none is dropped.
     /// Returns whether any was.
     fn drop_far_from(&mut self, circle: &FittedCircle, floor_px: f64) -> bool {
-        let residual =
-            |&(x, y): &(f64, f64)| (x - circle.x_px).hypot(y - circle.y_px) - circle.radius_px;
         let before = self.points.len();
         loop {
             let n = self.points.len();
@@ -203,14 +201,15 @@ impl Refiner {
             }
             let d = &mut self.residuals;
             d.clear();
-            d.extend(self.points.iter().map(residual));
+            d.extend(self.points.iter().map(|p| radial_residual(circle, p)));
             let median = *d.select_nth_unstable_by(n / 2, f64::total_cmp).1;
             for v in d.iter_mut() {
                 *v = (*v - median).abs();
             }
             let mad = *d.select_nth_unstable_by(n / 2, f64::total_cmp).1;
             let gate = (self.config.rejection_factor * 1.4826 * mad).max(floor_px);
-            self.points.retain(|p| (residual(p) - median).abs() <= gate);
+            self.points
+                .retain(|p| (radial_residual(circle, p) - median).abs() <= gate);
             if self.points.len() == n {
                 break;
             }
@@ -228,33 +227,26 @@ impl Refiner {
     /// px beyond the rim. A few such points pull the least-squares circle a pixel or more off
     /// and widen the standard deviation so much that this rejection keeps them all. So the
     /// points far from the rest are dropped first by a robust gate ([`Self::drop_far_from`]):
-    /// against the `guess`, which the integer search places within a pixel or so, with a
-    /// floor of [`GUESS_GATE_FLOOR_PX`], then against each fit, with [`FIT_GATE_FLOOR_PX`].
+    /// against the `guess` the rays were cast from (the integer circle on the first pass,
+    /// within a pixel or so of the ball), with a floor of [`GUESS_GATE_FLOOR_PX`], then
+    /// against each fit, with [`FIT_GATE_FLOOR_PX`]. Fewer than `min_points` left by the
+    /// gates is no circle: the contour does not agree on one.
     fn fit_with_rejection(&mut self, guess: &FittedCircle) -> Option<(FittedCircle, f64)> {
         let min_points = self.config.min_points.max(3);
         self.drop_far_from(guess, GUESS_GATE_FLOOR_PX);
-        loop {
+        let mut circle = loop {
             if self.points.len() < min_points {
                 return None;
             }
             let circle = fit_circle(&self.points)?;
             if !self.drop_far_from(&circle, FIT_GATE_FLOOR_PX) {
-                break;
+                break circle;
             }
-        }
+        };
         loop {
-            let circle = fit_circle(&self.points)?;
             self.residuals.clear();
-            self.residuals.extend(
-                self.points
-                    .iter()
-                    // √ rather than hypot: no overflow is possible at pixel scale, and it is
-                    // several times faster.
-                    .map(|&(x, y)| {
-                        let (dx, dy) = (x - circle.x_px, y - circle.y_px);
-                        (dx * dx + dy * dy).sqrt() - circle.radius_px
-                    }),
-            );
+            self.residuals
+                .extend(self.points.iter().map(|p| radial_residual(&circle, p)));
             let n = self.residuals.len() as f64;
             let mean = self.residuals.iter().sum::<f64>() / n;
             let var = self
@@ -281,8 +273,16 @@ impl Refiner {
                 k += 1;
                 keep
             });
+            circle = fit_circle(&self.points)?;
         }
     }
+}
+
+/// The distance of `(x, y)` from the circle, positive outside it. √ rather than hypot: no
+/// overflow is possible at pixel scale, and it is several times faster.
+fn radial_residual(circle: &FittedCircle, &(x, y): &(f64, f64)) -> f64 {
+    let (dx, dy) = (x - circle.x_px, y - circle.y_px);
+    (dx * dx + dy * dy).sqrt() - circle.radius_px
 }
 
 /// Least gate against the integer guess, in pixels: twice its own error, which moves true
@@ -576,8 +576,9 @@ mod tests {
         sut.points.clear();
         for i in 0..48 {
             let t = std::f64::consts::TAU * f64::from(i) / 48.0;
-            // Every twelfth point is pulled 3 px outward by a clutter edge.
-            let ri = if i % 12 == 0 { r + 3.0 } else { r };
+            // Every twelfth point is pulled 0.4 px outward by a clutter edge: within the
+            // robust gates' floors, so that the rejection by the standard deviation drops it.
+            let ri = if i % 12 == 0 { r + 0.4 } else { r };
             sut.points.push((xc + ri * t.cos(), yc + ri * t.sin()));
         }
         let guess = FittedCircle {
