@@ -42,7 +42,7 @@
 //! throw 100 of the default scenario (`monocatch eval --class flying --first 100 --throws 60`)
 //! this took the catches from 44 to 50, and over the first 30 from 25 to 26.
 
-use nalgebra::{Point3, Unit, Vector3};
+use nalgebra::{Point3, SVector, Unit, Vector3};
 use serde::{Deserialize, Serialize};
 use shared_types::flight::{AdvanceError, BallState, BallisticModel};
 use shared_types::kinematics::{ClikOptions, ClikTarget, JointVector, SmartSixOnTrack};
@@ -352,27 +352,6 @@ impl CatchSelector {
     }
 }
 
-/// The largest, over the axes, of the peak acceleration of the joint-space cubic from `q`,
-/// `q_dot` now to `target` at rest after `t`, over that axis's `max_acceleration`. As for the
-/// camera's cubic, each axis peaks at an end: `q̈(0) = (6·Δ − 4·t·q̇₀)/t²`,
-/// `q̈(t) = (−6·Δ + 2·t·q̇₀)/t²`.
-pub fn joint_acceleration_ratio(
-    t: f64,
-    q: &JointVector,
-    q_dot: &JointVector,
-    target: &JointVector,
-    max_acceleration: &JointVector,
-) -> f64 {
-    let mut worst = 0.0_f64;
-    for axis in 0..q.len() {
-        let delta = target[axis] - q[axis];
-        let start = (6.0 * delta - 4.0 * t * q_dot[axis]) / (t * t);
-        let end = (-6.0 * delta + 2.0 * t * q_dot[axis]) / (t * t);
-        worst = worst.max(start.abs().max(end.abs()) / max_acceleration[axis]);
-    }
-    worst
-}
-
 /// Most candidates one selection solves: 3 s of path at the default 10 ms step.
 const MAX_CANDIDATES: usize = 300;
 
@@ -401,8 +380,7 @@ pub fn scale_time(
 }
 
 /// The largest acceleration of the cubic from `camera` (position, velocity) now to
-/// `camera_at_catch` with `arrival` after `t`: a cubic's acceleration is linear in time, so it
-/// peaks at an end, `p̈(0) = (6·Δ − 2·t·(2·v₀ + v₁))/t²` and `p̈(t) = (−6·Δ + 2·t·(v₀ + 2·v₁))/t²`.
+/// `camera_at_catch` with `arrival` after `t` (at an end, [`cubic_end_accelerations`]).
 pub fn planned_peak_acceleration(
     t: f64,
     camera: &CameraMotion,
@@ -410,8 +388,38 @@ pub fn planned_peak_acceleration(
     arrival: &Vector3<f64>,
 ) -> f64 {
     let delta = camera_at_catch - camera.position_in_world;
-    let v0 = camera.velocity_in_world;
-    let start = (delta * 6.0 - (v0 * 2.0 + arrival) * (2.0 * t)) / (t * t);
-    let end = (-delta * 6.0 + (v0 + arrival * 2.0) * (2.0 * t)) / (t * t);
+    let (start, end) = cubic_end_accelerations(t, &delta, &camera.velocity_in_world, arrival);
     start.norm().max(end.norm())
+}
+
+/// The largest, over the axes, of the peak acceleration of the joint-space cubic from `q`,
+/// `q_dot` now to `target` at rest after `t` (at an end, [`cubic_end_accelerations`]), over
+/// that axis's `max_acceleration`.
+pub fn joint_acceleration_ratio(
+    t: f64,
+    q: &JointVector,
+    q_dot: &JointVector,
+    target: &JointVector,
+    max_acceleration: &JointVector,
+) -> f64 {
+    let (start, end) = cubic_end_accelerations(t, &(target - q), q_dot, &JointVector::zeros());
+    start
+        .abs()
+        .sup(&end.abs())
+        .component_div(max_acceleration)
+        .max()
+}
+
+/// The accelerations at the start and the end of the cubic that moves by `delta` in `t` from
+/// the velocity `v0` to `v1`. A cubic's acceleration is linear in time, so these are its
+/// largest: `p̈(0) = (6·Δ − 2·t·(2·v₀ + v₁))/t²` and `p̈(t) = (−6·Δ + 2·t·(v₀ + 2·v₁))/t²`.
+fn cubic_end_accelerations<const D: usize>(
+    t: f64,
+    delta: &SVector<f64, D>,
+    v0: &SVector<f64, D>,
+    v1: &SVector<f64, D>,
+) -> (SVector<f64, D>, SVector<f64, D>) {
+    let start = (delta * 6.0 - (v0 * 2.0 + v1) * (2.0 * t)) / (t * t);
+    let end = (-delta * 6.0 + (v0 + v1 * 2.0) * (2.0 * t)) / (t * t);
+    (start, end)
 }
