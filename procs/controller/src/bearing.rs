@@ -144,6 +144,11 @@ impl BearingTracker {
         self.last = Some((seen_secs, direction));
     }
 
+    /// The direction of the latest detection (world, unit), `None` before one.
+    pub fn last_direction(&self) -> Option<Vector3<f64>> {
+        self.last.map(|(_, direction)| direction)
+    }
+
     /// The bearing extrapolated to `t_secs` at its measured rate; `None` until two detections
     /// close enough in time have given a rate.
     pub fn predict(&self, t_secs: f64) -> Option<Bearing> {

@@ -99,7 +99,16 @@ pub struct ControllerConfig {
     /// Duration of the initial baseline (V-A), s. Paper: 0.5.
     pub baseline_duration_secs: f64,
     /// Preferred baseline direction (world); made orthogonal to the throw. Default +y, along the
-    /// track, across a throw along −x.
+    /// track, across a throw along −x. Its sense is then the side of the first detection's line
+    /// of sight: moving away, the camera drew the ball towards the image's edge as it came
+    /// closer, and the wrist, near straight in the ready pose, turns the camera about the
+    /// vertical only by the base, whose yaw swings the camera further against the baseline.
+    /// In lockstep (`monocatch eval --each-class --throws 30`) the ball then stayed in the image
+    /// for 10, 90 and 47 more frames (flying, bouncing, rolling), one bouncing throw fewer left
+    /// it before a first estimate (6 of 30) and the median final catch point errors fell from
+    /// 1.5, 5.6, 1.1 to 1.2, 5.0, 0.8 cm; the catches, 27 / 1 / 28 against 26 / 1 / 27 before,
+    /// and 49 / 54 against 50 / 55 over the 60 flying and rolling throws from throw 100, moved
+    /// within the campaign's spread.
     pub baseline_preferred_direction: [f64; 3],
     /// Prior `p₀` of the ball at its first detection (m, world), VII-A's "statistical
     /// calibration" before the first estimate: a throw from 6.5 m in front of the robot, 1.6 m up.

@@ -606,8 +606,13 @@ impl Controller {
             .ball_seen_secs
             .is_none_or(|seen| seen_secs - seen > self.config.ball_lost_secs);
         self.ball_seen_secs = Some(seen_secs);
-        if self.throw.first_detection_secs.is_none() && self.phase == Phase::Idle && was_gone {
+        let starts =
+            self.throw.first_detection_secs.is_none() && self.phase == Phase::Idle && was_gone;
+        if starts {
             self.bearing.forget_ball();
+        }
+        self.bearing.observe(seen_secs, &self.throw.last_s);
+        if starts {
             self.throw.first_detection_secs = Some(seen_secs);
             let prior_velocity = Vector3::from(self.config.prior_ball_velocity_mps);
             self.set_ball_origin(BallOrigin {
@@ -617,19 +622,25 @@ impl Controller {
                 rolling: false,
             });
             let start = self.reference.state_at(t);
+            let mut direction = Baseline::direction_orthogonal_to(
+                &prior_velocity,
+                &Vector3::from(self.config.baseline_preferred_direction),
+            );
+            // Towards the side the ball is seen on (config docs).
+            if let Some(bearing) = self.bearing.last_direction()
+                && direction.dot(&bearing) < 0.0
+            {
+                direction = -direction;
+            }
             self.reference = Reference::Baseline(Baseline {
                 start_secs: t,
                 start_position: start.position,
-                direction: Baseline::direction_orthogonal_to(
-                    &prior_velocity,
-                    &Vector3::from(self.config.baseline_preferred_direction),
-                ),
+                direction,
                 length_m: self.config.baseline_length_m,
                 duration_secs: self.config.baseline_duration_secs,
             });
             self.phase = Phase::Baseline;
         }
-        self.bearing.observe(seen_secs, &self.throw.last_s);
     }
 
     fn ingest_estimate(&mut self, t: f64, estimate: &BallEstimate) {

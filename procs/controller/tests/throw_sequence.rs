@@ -1,7 +1,9 @@
-//! Between throws: a ball that stays in view does not start a throw, one that reappears does,
+//! A throw's start and the time between throws: the baseline moves towards the side the ball
+//! is first seen on, a ball that stays in view does not start a throw, one that reappears does,
 //! and the estimate a finished throw left on the bus never steers the next one.
 
 use controller::{Controller, ControllerConfig, MeasuredJoints, Phase, StopReason};
+use nalgebra::{Point2, Vector3};
 use shared_types::camera::CameraIntrinsics;
 use shared_types::kinematics::{JointVector, SmartSixOnTrack};
 use shared_types::messages::{BallEstimate, Circle, Detection, ESTIMATE_HAS_CATCH_POINT};
@@ -10,10 +12,13 @@ const CYCLE_NANOS: u64 = 2_000_000;
 /// A frame every 4 cycles (8 ms, about the camera's 140 fps).
 const FRAME_CYCLES: u64 = 4;
 
-fn detection(sequence: u64, now: u64) -> Detection {
+/// The ready pose the cell starts in.
+const READY_JOINTS: [f64; 7] = [0.0, 0.8, -0.5, 0.0, -0.3, 0.0, 0.0];
+
+fn detection(sequence: u64, now: u64, centre_x_px: f64) -> Detection {
     let mut circles = [Circle::default(); 4];
     circles[0] = Circle {
-        centre_x_px: 256.0,
+        centre_x_px,
         centre_y_px: 184.0,
         radius_px: 12.0,
         affinity: 1.0,
@@ -48,6 +53,8 @@ struct Cell {
     measured: MeasuredJoints,
     now: u64,
     cycle: u64,
+    /// Where the ball is seen in the image (px from the left edge).
+    ball_x_px: f64,
 }
 
 impl Cell {
@@ -61,11 +68,12 @@ impl Cell {
         Self {
             sut,
             measured: MeasuredJoints {
-                positions: JointVector::from([0.0, 0.8, -0.5, 0.0, -0.3, 0.0, 0.0]),
+                positions: JointVector::from(READY_JOINTS),
                 velocities: JointVector::zeros(),
             },
             now: 1_000_000_000_000,
             cycle: 0,
+            ball_x_px: 256.0,
         }
     }
 
@@ -74,18 +82,58 @@ impl Cell {
     fn run(&mut self, cycles: u64, ball_in_view: bool, estimate: Option<&BallEstimate>) -> Phase {
         for _ in 0..cycles {
             let frame = (ball_in_view && self.cycle.is_multiple_of(FRAME_CYCLES))
-                .then(|| detection(self.cycle, self.now));
-            let command = self
-                .sut
-                .step(self.now, &self.measured, estimate, frame.as_ref());
-            self.measured = MeasuredJoints {
-                positions: command.joints.positions,
-                velocities: command.joints.velocities,
-            };
-            self.now += CYCLE_NANOS;
-            self.cycle += 1;
+                .then(|| detection(self.cycle, self.now, self.ball_x_px));
+            self.step(estimate, frame.as_ref());
         }
         self.sut.phase()
+    }
+
+    fn step(
+        &mut self,
+        estimate: Option<&BallEstimate>,
+        frame: Option<&Detection>,
+    ) -> controller::Command {
+        let command = self.sut.step(self.now, &self.measured, estimate, frame);
+        self.measured = MeasuredJoints {
+            positions: command.joints.positions,
+            velocities: command.joints.velocities,
+        };
+        self.now += CYCLE_NANOS;
+        self.cycle += 1;
+        command
+    }
+}
+
+#[test]
+fn the_baseline_moves_towards_the_side_the_ball_is_seen_on() {
+    let robot = SmartSixOnTrack::default();
+    let camera = CameraIntrinsics::default();
+    let world_from_camera = robot.world_from_camera(&JointVector::from(READY_JOINTS));
+    let preferred = Vector3::from(ControllerConfig::default().baseline_preferred_direction);
+    for ball_x_px in [60.0, 452.0] {
+        // The line of sight of the first detection, from the ready pose's kinematics.
+        let s = camera.normalise(Point2::new(ball_x_px, 184.0));
+        let bearing = world_from_camera.rotation * Vector3::new(s.x, s.y, 1.0);
+        let mut cell = Cell::new();
+        cell.ball_x_px = ball_x_px;
+        let start = cell.step(None, None).desired_camera_position;
+        assert_eq!(cell.run(200, true, None), Phase::Baseline);
+        let moved = cell.step(None, None).desired_camera_position - start;
+        assert!(
+            moved.norm() > 0.05,
+            "the baseline moved the camera {:.3} m in 0.4 s",
+            moved.norm()
+        );
+        assert!(
+            moved.dot(&bearing) > 0.0,
+            "ball at x = {ball_x_px} px, bearing {bearing:?}: the baseline moved {moved:?}"
+        );
+        // Along the preferred line, one sense or the other.
+        let along = moved.normalize().dot(&preferred).abs();
+        assert!(
+            along > 0.95,
+            "the baseline left the preferred line: {moved:?}"
+        );
     }
 }
 
