@@ -1,8 +1,9 @@
 //! Speed of the detector on a rendered 512×368 frame (the paper's image size, VIII-A):
 //! first detection over the whole frame (radius 10–14 px), with and without the pyramid,
 //! and the 38×38 tracking window with and without sub-pixel refinement, each on every
-//! evaluation path the processor has (fused AVX2, AVX2, portable); and the whole frame over
-//! radius 8–40 px with one pyramid level and with two.
+//! evaluation path the processor has (fused AVX-512, AVX-512, fused AVX2, AVX2, portable);
+//! and the whole frame over radius 8–40 px with one pyramid level and with two, on the fused
+//! paths.
 //!
 //! Times are the CPU time of the benchmarking thread, not wall time: on a machine shared
 //! with other work, wall time counts the time the thread waits for a core, CPU time only the
@@ -103,6 +104,8 @@ fn frame() -> (Vec<u8>, Ball) {
 
 fn paths() -> Vec<(&'static str, Evaluation)> {
     [
+        ("avx512_fma", Evaluation::Avx512Fma),
+        ("avx512", Evaluation::Avx512),
         ("avx2_fma", Evaluation::Avx2Fma),
         ("avx2", Evaluation::Avx2),
         ("portable", Evaluation::Portable),
@@ -153,26 +156,28 @@ fn full_frame_wide(c: &mut Criterion<ThreadCpuTime>) {
     let (pixels, ball) = frame();
     let image = GreyImage::new(&pixels, W, H, W).expect("frame matches its size");
     let mut group = c.benchmark_group("full_frame_512x368_r8-40");
-    let evaluation = Evaluation::fastest_available();
-    for (levels, label) in [(2, "two_levels"), (1, "one_level")] {
-        let config = DetectorConfig {
-            radius_min_px: 8,
-            radius_max_px: 40,
-            pyramid_levels: levels,
-            evaluation: Some(evaluation),
-            ..DetectorConfig::default()
-        };
-        let mut sut = Detector::new(config, W, H).expect("valid configuration");
-        let found = sut.detect_full_frame(&image).expect("frame fits").to_vec();
-        assert!(
-            found
-                .first()
-                .is_some_and(|c| (c.x_px - ball.x_px).abs() < 0.5),
-            "{label} must find the ball: {found:?}"
-        );
-        group.bench_function(format!("{label}/{evaluation:?}"), |b| {
-            b.iter(|| black_box(sut.detect_full_frame(black_box(&image)).map(<[_]>::len)))
-        });
+    let fused = [Evaluation::Avx512Fma, Evaluation::Avx2Fma];
+    for evaluation in fused.into_iter().filter(|e| e.is_available()) {
+        for (levels, label) in [(2, "two_levels"), (1, "one_level")] {
+            let config = DetectorConfig {
+                radius_min_px: 8,
+                radius_max_px: 40,
+                pyramid_levels: levels,
+                evaluation: Some(evaluation),
+                ..DetectorConfig::default()
+            };
+            let mut sut = Detector::new(config, W, H).expect("valid configuration");
+            let found = sut.detect_full_frame(&image).expect("frame fits").to_vec();
+            assert!(
+                found
+                    .first()
+                    .is_some_and(|c| (c.x_px - ball.x_px).abs() < 0.5),
+                "{label} must find the ball: {found:?}"
+            );
+            group.bench_function(format!("{label}/{evaluation:?}"), |b| {
+                b.iter(|| black_box(sut.detect_full_frame(black_box(&image)).map(<[_]>::len)))
+            });
+        }
     }
     group.finish();
 }

@@ -1,12 +1,14 @@
-//! Evaluation of the circular response along a row of centres (eq. 5–6), portable and AVX2.
+//! Evaluation of the circular response along a row of centres (eq. 5–6), portable, AVX2 and
+//! AVX-512.
 
 use serde::Deserialize;
 use thiserror::Error;
 
-/// How the inner sums of eq. 5 are evaluated. [`Evaluation::Portable`] and
-/// [`Evaluation::Avx2`] perform the same `f32` multiplications and additions in the same
-/// order for each centre, so they give bit-identical responses; [`Evaluation::Avx2Fma`]
-/// fuses them, which rounds less often and so can differ in the last bits.
+/// How the inner sums of eq. 5 are evaluated. [`Evaluation::Portable`],
+/// [`Evaluation::Avx2`] and [`Evaluation::Avx512`] perform the same `f32` multiplications and
+/// additions in the same order for each centre, so they give bit-identical responses;
+/// [`Evaluation::Avx2Fma`] and [`Evaluation::Avx512Fma`] fuse them, which rounds less often
+/// and so can differ from the others in the last bits, but not from each other.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Evaluation {
@@ -15,9 +17,15 @@ pub enum Evaluation {
     /// Explicit 256-bit AVX2 intrinsics, 32 centres per pass over the kernel, without fused
     /// multiply–add: bit-identical to the portable path.
     Avx2,
-    /// As `Avx2` with fused multiply–add (u·w = u_y·w_y + u_x·w_x in one rounding): the
-    /// fastest path, equal to the others to within float rounding.
+    /// As `Avx2` with fused multiply–add (u·w = u_y·w_y + u_x·w_x in one rounding), equal
+    /// to the unfused paths to within float rounding.
     Avx2Fma,
+    /// 512-bit AVX-512F intrinsics, 64 centres per pass, without fused multiply–add:
+    /// bit-identical to the portable path.
+    Avx512,
+    /// As `Avx512` with fused multiply–add: bit-identical to `Avx2Fma`, and the path chosen
+    /// where the processor has AVX-512F.
+    Avx512Fma,
 }
 
 /// Why an [`Evaluation`] cannot be used.
@@ -31,7 +39,7 @@ pub enum EvaluationError {
 impl Evaluation {
     /// The fastest path this processor supports, detected at run time.
     pub fn fastest_available() -> Self {
-        [Self::Avx2Fma, Self::Avx2]
+        [Self::Avx512Fma, Self::Avx2Fma, Self::Avx2]
             .into_iter()
             .find(|e| e.is_available())
             .unwrap_or(Self::Portable)
@@ -48,8 +56,11 @@ impl Evaluation {
                 std::arch::is_x86_feature_detected!("avx2")
                     && std::arch::is_x86_feature_detected!("fma")
             }
+            // AVX-512F has the fused multiply–add of its own registers.
+            #[cfg(target_arch = "x86_64")]
+            Self::Avx512 | Self::Avx512Fma => std::arch::is_x86_feature_detected!("avx512f"),
             #[cfg(not(target_arch = "x86_64"))]
-            Self::Avx2 | Self::Avx2Fma => false,
+            Self::Avx2 | Self::Avx2Fma | Self::Avx512 | Self::Avx512Fma => false,
         }
     }
 
@@ -93,21 +104,27 @@ pub(crate) fn response_row(
 ) {
     let n = kernel.offsets.len();
     assert!(n > 0 && kernel.wx.len() == n && kernel.wy.len() == n);
-    // Every load below stays inside both buffers; the AVX2 paths rely on this check.
+    // Every load below stays inside both buffers; the vector paths rely on this check.
     let lo = base as isize + kernel.min_offset;
     let hi = base as isize + kernel.max_offset + out.len() as isize;
     assert!(lo >= 0 && hi as usize <= ux.len() && hi as usize <= uy.len());
     assert!(evaluation.is_available());
     match evaluation {
         Evaluation::Portable => row_portable(ux, uy, base, kernel, out),
-        // SAFETY (both): the instructions are present (checked above) and all loads are in
-        // bounds (checked above: every offset lies in [min_offset, max_offset]).
+        // SAFETY (all four): the instructions are present (checked above) and all loads are
+        // in bounds (checked above: every offset lies in [min_offset, max_offset]).
         #[cfg(target_arch = "x86_64")]
         Evaluation::Avx2 => unsafe { avx2::row(ux, uy, base, kernel, out) },
         #[cfg(target_arch = "x86_64")]
         Evaluation::Avx2Fma => unsafe { avx2::row_fma(ux, uy, base, kernel, out) },
+        #[cfg(target_arch = "x86_64")]
+        Evaluation::Avx512 => unsafe { avx512::row(ux, uy, base, kernel, out) },
+        #[cfg(target_arch = "x86_64")]
+        Evaluation::Avx512Fma => unsafe { avx512::row_fma(ux, uy, base, kernel, out) },
         #[cfg(not(target_arch = "x86_64"))]
-        Evaluation::Avx2 | Evaluation::Avx2Fma => row_portable(ux, uy, base, kernel, out),
+        Evaluation::Avx2 | Evaluation::Avx2Fma | Evaluation::Avx512 | Evaluation::Avx512Fma => {
+            row_portable(ux, uy, base, kernel, out)
+        }
     }
 }
 
@@ -258,6 +275,116 @@ mod avx2 {
     }
 }
 
+#[cfg(target_arch = "x86_64")]
+mod avx512 {
+    use super::PlacedKernel;
+    use std::arch::x86_64::*;
+
+    /// acc + u·w, as the AVX2 path's, on 16 lanes.
+    #[inline(always)]
+    unsafe fn accumulate<const FUSED: bool>(
+        acc: __m512,
+        ux: __m512,
+        wx: __m512,
+        uy: __m512,
+        wy: __m512,
+    ) -> __m512 {
+        // SAFETY: the callers enable AVX-512F.
+        unsafe {
+            let dot = if FUSED {
+                _mm512_fmadd_ps(uy, wy, _mm512_mul_ps(ux, wx))
+            } else {
+                _mm512_add_ps(_mm512_mul_ps(ux, wx), _mm512_mul_ps(uy, wy))
+            };
+            _mm512_add_ps(acc, dot)
+        }
+    }
+
+    /// The row with AVX-512F, bit-identical to the portable path.
+    ///
+    /// SAFETY: AVX-512F must be present, and `base + i + offset` must index both buffers for
+    /// every `i < out.len()` and every offset of the kernel.
+    #[target_feature(enable = "avx512f")]
+    pub(super) unsafe fn row(
+        ux: &[f32],
+        uy: &[f32],
+        base: usize,
+        kernel: &PlacedKernel<'_>,
+        out: &mut [f32],
+    ) {
+        // SAFETY: the caller's contract.
+        unsafe { body::<false>(ux, uy, base, kernel, out) }
+    }
+
+    /// The row with AVX-512F and fused multiply–add, bit-identical to the fused AVX2 path.
+    ///
+    /// SAFETY: as for [`row`].
+    #[target_feature(enable = "avx512f")]
+    pub(super) unsafe fn row_fma(
+        ux: &[f32],
+        uy: &[f32],
+        base: usize,
+        kernel: &PlacedKernel<'_>,
+        out: &mut [f32],
+    ) {
+        // SAFETY: the caller's contract.
+        unsafe { body::<true>(ux, uy, base, kernel, out) }
+    }
+
+    #[inline(always)]
+    unsafe fn body<const FUSED: bool>(
+        ux: &[f32],
+        uy: &[f32],
+        base: usize,
+        kernel: &PlacedKernel<'_>,
+        out: &mut [f32],
+    ) {
+        let n = out.len();
+        let inv_n = 1.0 / kernel.offsets.len() as f32;
+        let (px, py) = (ux.as_ptr(), uy.as_ptr());
+        let o = out.as_mut_ptr();
+        let points = || kernel.offsets.iter().zip(kernel.wx).zip(kernel.wy);
+        let mut i = 0;
+        // SAFETY (whole block): the caller guarantees that base + i + offset stays within
+        // both buffers for every i < n and every offset of the kernel; the masked loads and
+        // stores of the last pass touch no lane at or beyond n.
+        unsafe {
+            let inv = _mm512_set1_ps(inv_n);
+            // Four registers of 16 centres at a time.
+            while i + 64 <= n {
+                let mut acc = [_mm512_setzero_ps(); 4];
+                for ((&off, &wx), &wy) in points() {
+                    let s = ((base + i) as isize + off) as usize;
+                    let (bx, by) = (_mm512_set1_ps(wx), _mm512_set1_ps(wy));
+                    for (k, a) in acc.iter_mut().enumerate() {
+                        let vx = _mm512_loadu_ps(px.add(s + 16 * k));
+                        let vy = _mm512_loadu_ps(py.add(s + 16 * k));
+                        *a = accumulate::<FUSED>(*a, vx, bx, vy, by);
+                    }
+                }
+                for (k, a) in acc.iter().enumerate() {
+                    _mm512_storeu_ps(o.add(i + 16 * k), _mm512_mul_ps(*a, inv));
+                }
+                i += 64;
+            }
+            // The rest in registers of 16, the last one masked to the centres left.
+            while i < n {
+                let lanes = (n - i).min(16);
+                let mask: __mmask16 = if lanes == 16 { !0 } else { (1 << lanes) - 1 };
+                let mut a = _mm512_setzero_ps();
+                for ((&off, &wx), &wy) in points() {
+                    let s = ((base + i) as isize + off) as usize;
+                    let vx = _mm512_maskz_loadu_ps(mask, px.add(s));
+                    let vy = _mm512_maskz_loadu_ps(mask, py.add(s));
+                    a = accumulate::<FUSED>(a, vx, _mm512_set1_ps(wx), vy, _mm512_set1_ps(wy));
+                }
+                _mm512_mask_storeu_ps(o.add(i), mask, _mm512_mul_ps(a, inv));
+                i += lanes;
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -315,7 +442,13 @@ mod tests {
                 max_offset: hi,
             };
             let mut out = [0.0f32; 1];
-            let all = [Evaluation::Portable, Evaluation::Avx2, Evaluation::Avx2Fma];
+            let all = [
+                Evaluation::Portable,
+                Evaluation::Avx2,
+                Evaluation::Avx2Fma,
+                Evaluation::Avx512,
+                Evaluation::Avx512Fma,
+            ];
             for evaluation in all.into_iter().filter(|e| e.is_available()) {
                 for ((ux, uy), expected, tolerance) in [
                     (&radial, 1.0, 1e-5),
@@ -335,8 +468,8 @@ mod tests {
     }
 
     #[test]
-    fn avx2_is_bit_identical_to_portable_and_fused_agrees_to_rounding() {
-        let (w, h) = (97usize, 40usize);
+    fn unfused_paths_are_bit_identical_to_portable_and_fused_ones_to_each_other() {
+        let (w, h) = (197usize, 40usize);
         let mut s = 0x1234_5678_u32;
         let mut next = || {
             s ^= s << 13;
@@ -346,6 +479,13 @@ mod tests {
         };
         let cx: Vec<f32> = (0..w * h).map(|_| next()).collect();
         let cy: Vec<f32> = (0..w * h).map(|_| next()).collect();
+        let run = |evaluation: Evaluation, base: usize, kernel: &PlacedKernel<'_>, len: usize| {
+            evaluation.is_available().then(|| {
+                let mut out = vec![1.0f32; len];
+                response_row(evaluation, &cx, &cy, base, kernel, &mut out);
+                out.iter().map(|v| v.to_bits()).collect::<Vec<u32>>()
+            })
+        };
         for r in [2usize, 5, 9, 14] {
             let k = CircleKernel::new(r);
             let (offsets, lo, hi) = placed(&k, w);
@@ -356,25 +496,44 @@ mod tests {
                 min_offset: lo,
                 max_offset: hi,
             };
-            // Row lengths that exercise the 32-wide, 8-wide, overlapping and scalar parts.
-            for len in [1usize, 7, 8, 9, 31, 32, 45, 97 - 2 * r] {
+            // Row lengths that exercise the 64-, 32-, 16- and 8-wide, overlapping, masked and
+            // scalar parts.
+            for len in [
+                1usize,
+                7,
+                8,
+                9,
+                15,
+                16,
+                17,
+                31,
+                32,
+                45,
+                63,
+                64,
+                65,
+                100,
+                197 - 2 * r,
+            ] {
                 let base = r * w + r;
-                let mut portable = vec![0.0f32; len];
-                response_row(Evaluation::Portable, &cx, &cy, base, &kernel, &mut portable);
-                if Evaluation::Avx2.is_available() {
-                    let mut avx2 = vec![1.0f32; len];
-                    response_row(Evaluation::Avx2, &cx, &cy, base, &kernel, &mut avx2);
-                    for (p, a) in portable.iter().zip(&avx2) {
-                        assert_eq!(p.to_bits(), a.to_bits());
+                let portable = run(Evaluation::Portable, base, &kernel, len).unwrap();
+                for unfused in [Evaluation::Avx2, Evaluation::Avx512] {
+                    if let Some(bits) = run(unfused, base, &kernel, len) {
+                        assert_eq!(bits, portable, "{unfused:?}, r = {r}, len = {len}");
                     }
                 }
-                if Evaluation::Avx2Fma.is_available() {
-                    let mut fused = vec![1.0f32; len];
-                    response_row(Evaluation::Avx2Fma, &cx, &cy, base, &kernel, &mut fused);
-                    for (p, f) in portable.iter().zip(&fused) {
+                let avx2_fma = run(Evaluation::Avx2Fma, base, &kernel, len);
+                if let Some(fused) = &avx2_fma {
+                    for (p, f) in portable.iter().zip(fused) {
+                        let (p, f) = (f32::from_bits(*p), f32::from_bits(*f));
                         // A mean of 4p terms of magnitude ≤ 2: an absolute error of a few ulps.
                         assert!((p - f).abs() <= 1e-5, "{p} vs {f}");
                     }
+                }
+                if let (Some(a), Some(b)) =
+                    (&avx2_fma, run(Evaluation::Avx512Fma, base, &kernel, len))
+                {
+                    assert_eq!(*a, b, "Avx512Fma against Avx2Fma, r = {r}, len = {len}");
                 }
             }
         }

@@ -31,7 +31,7 @@
 
 #![warn(missing_docs)]
 
-/// Evaluation paths of the affinity sums (eq. 5–6): portable and AVX2.
+/// Evaluation paths of the affinity sums (eq. 5–6): portable, AVX2 and AVX-512.
 pub mod affinity;
 /// Configuration, with the paper's parameters as defaults.
 pub mod config;
