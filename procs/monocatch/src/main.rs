@@ -51,7 +51,7 @@ enum Command {
 }
 
 fn main() -> anyhow::Result<()> {
-    match Cli::parse().command {
+    let result = match Cli::parse().command {
         Command::Ctl(args) => ctl::run(&args),
         Command::Dataset(args) => dataset::run(&args),
         Command::Detect(args) => detect::run(&args),
@@ -61,5 +61,18 @@ fn main() -> anyhow::Result<()> {
         Command::Frames(command) => frames::run(command),
         Command::Profile(args) => profile::run(&args),
         Command::Render(args) => render::run(&args),
+    };
+    // A reader that stops early (`monocatch detect ... | head`) has what it asked for: no error.
+    match result {
+        Err(e) if is_broken_pipe(&e) => Ok(()),
+        other => other,
     }
+}
+
+fn is_broken_pipe(error: &anyhow::Error) -> bool {
+    error.chain().any(|cause| {
+        cause
+            .downcast_ref::<std::io::Error>()
+            .is_some_and(|e| e.kind() == std::io::ErrorKind::BrokenPipe)
+    })
 }
