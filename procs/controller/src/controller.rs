@@ -238,8 +238,11 @@ pub struct Controller {
     finished_t0_nanos: Option<u64>,
 }
 
-/// Joint-space speed gain of the return to the ready pose (1/s).
-const RETURN_GAIN_PER_S: f64 = 5.0;
+/// Joint-space speed gain of the return to the ready pose near its end (1/s): the last
+/// stretch closes exponentially with this rate. At 5/s the last 2·10⁻³ took 0.14 s, and a cell
+/// whose thrower goes once the arm is within that of the pose released rolling balls the
+/// controller, not yet `Idle`, then took for one still in view and never caught.
+const RETURN_GAIN_PER_S: f64 = 20.0;
 /// Fraction of each axis' acceleration limit the return plans with, so its braking stays
 /// inside the limiter's.
 const RETURN_ACCELERATION_SHARE: f64 = 0.5;

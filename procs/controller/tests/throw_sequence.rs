@@ -1,6 +1,7 @@
 //! A throw's start and the time between throws: the baseline moves towards the side the ball
 //! is first seen on, a ball that stays in view does not start a throw, one that reappears does,
-//! and the estimate a finished throw left on the bus never steers the next one.
+//! the estimate a finished throw left on the bus never steers the next one, and the return to
+//! the ready pose does not creep through its end.
 
 use controller::{Controller, ControllerConfig, MeasuredJoints, Phase, StopReason};
 use nalgebra::{Point2, Vector3};
@@ -242,4 +243,49 @@ fn a_rolling_ball_lost_from_view_is_still_awaited_between_the_fingers_on_the_flo
     assert_eq!(cell.run(20, true, Some(&flying)), Phase::Tracking);
     let phase = cell.run(150, false, Some(&flying));
     assert!(matches!(phase, Phase::Stopping(_)), "{phase:?}");
+}
+
+/// A thrower waits for the arm to stand in its ready pose before the next throw; the cell
+/// takes every axis within 2·10⁻³ of it as standing there (rad, track m). The controller must
+/// be ready for that throw a moment later, not still creeping through the last millimetres of
+/// its return while the ball comes: a ball already in view when it is ready again starts no
+/// throw (a_ball_that_stays_in_view_…).
+#[test]
+fn the_return_to_the_ready_pose_ends_soon_after_the_arm_is_nearly_there() {
+    const NEARLY_THERE: f64 = 2e-3;
+    let ready = JointVector::from(READY_JOINTS);
+    let mut cell = Cell::new();
+    cell.run(FRAME_CYCLES, true, None);
+    // No estimate comes: the throw is given up 1 s after its baseline took the arm away.
+    while cell.sut.phase() != Phase::Stopping(StopReason::NoFirstEstimate) {
+        assert!(cell.cycle < 1000, "the throw is given up");
+        cell.run(1, true, None);
+    }
+    let away = (cell.measured.positions - ready).amax();
+    assert!(
+        away > 0.05,
+        "the baseline moved the arm {away} from the ready pose"
+    );
+    let mut nearly_there_nanos = None;
+    let mut returning_nanos = None;
+    while cell.sut.phase() != Phase::Idle {
+        assert!(cell.cycle < 5000, "no return within 10 s");
+        cell.run(1, false, None);
+        if cell.sut.phase() == Phase::Returning {
+            returning_nanos.get_or_insert(cell.now);
+        }
+        if (cell.measured.positions - ready).amax() < NEARLY_THERE {
+            nearly_there_nanos.get_or_insert(cell.now);
+        }
+    }
+    let returning = returning_nanos.expect("the arm returned");
+    let nearly_there = nearly_there_nanos.expect("the return ends at the ready pose");
+    let tail_secs = (cell.now - nearly_there) as f64 * 1e-9;
+    let return_secs = (cell.now - returning) as f64 * 1e-9;
+    eprintln!("return {return_secs:.3} s from {away:.3}, its last 2e-3 {tail_secs:.3} s");
+    // The cell releases a throw 0.2 s after it saw the arm there.
+    assert!(
+        tail_secs < 0.1,
+        "the last 2e-3 of the return took {tail_secs:.3} s"
+    );
 }
