@@ -47,7 +47,9 @@
 //! detection in `Idle` only when the ball was **gone** before it — no detection for
 //! `ball_lost_secs` — so a ball still in view (held, dropped at the feet of the robot) does not
 //! start one; and an estimate whose `t₀` is that of a finished throw (the bus keeps the last
-//! estimate) is never applied to the next one.
+//! estimate) is never applied to the next one, nor one whose `t₀` lies more than
+//! `ball_lost_secs` before this throw's first detection: it is of a ball no throw started on
+//! (one that came while the arm was still returning).
 //!
 //! **Feedback.** `e_p` of eq. 20 is computed on the direct kinematics of the *commanded* joint
 //! positions, the reference the C4G's own servo tracks in mode 4. Closing `K_p = 500/s` at 2 ms
@@ -648,9 +650,16 @@ impl Controller {
 
     fn ingest_estimate(&mut self, t: f64, estimate: &BallEstimate) {
         let key = (estimate.sequence, estimate.t0_nanos, estimate.flags);
+        // `t₀` is the estimator's first detection of its throw: one well before this throw's
+        // first detection is a ball this controller never started on (module docs).
+        let earlier_ball = self
+            .throw
+            .first_detection_secs
+            .is_some_and(|first| self.secs(estimate.t0_nanos) < first - self.config.ball_lost_secs);
         if self.throw.last_estimate_key == Some(key)
             || !matches!(self.phase, Phase::Baseline | Phase::Tracking)
             || self.finished_t0_nanos == Some(estimate.t0_nanos)
+            || earlier_ball
         {
             return;
         }

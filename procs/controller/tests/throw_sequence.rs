@@ -289,3 +289,27 @@ fn the_return_to_the_ready_pose_ends_soon_after_the_arm_is_nearly_there() {
         "the last 2e-3 of the return took {tail_secs:.3} s"
     );
 }
+
+/// A ball thrown while no throw could start (the arm still returning) is estimated all the
+/// same, and its last estimate stays on the bus: it must not steer the next throw, whose first
+/// detection comes long after that ball's `t₀`.
+#[test]
+fn the_estimate_of_a_ball_no_throw_started_on_does_not_steer_the_next() {
+    let mut cell = Cell::new();
+    let earlier_t0 = cell.now;
+    // That ball came and went unseen by this controller; two seconds on, the next one.
+    cell.run(1000, false, None);
+    let earlier = estimate(40, earlier_t0);
+    let first_detection = cell.now;
+    assert_eq!(
+        cell.run(FRAME_CYCLES, true, Some(&earlier)),
+        Phase::Baseline
+    );
+    assert_eq!(
+        cell.run(60, true, Some(&earlier)),
+        Phase::Baseline,
+        "the earlier ball's estimate ignored"
+    );
+    let new = estimate(0, first_detection);
+    assert_eq!(cell.run(1, true, Some(&new)), Phase::Tracking);
+}
