@@ -46,10 +46,10 @@
 //! limits, the gripper open, and the controller is `Idle` again. A new throw starts on a
 //! detection in `Idle` only when the ball was **gone** before it — no detection for
 //! `ball_lost_secs` — so a ball still in view (held, dropped at the feet of the robot) does not
-//! start one; and an estimate whose `t₀` is that of a finished throw (the bus keeps the last
-//! estimate) is never applied to the next one, nor one whose `t₀` lies more than
-//! `ball_lost_secs` before this throw's first detection: it is of a ball no throw started on
-//! (one that came while the arm was still returning).
+//! start one; and an estimate whose `t₀` lies more than `ball_lost_secs` before this throw's
+//! first detection is never applied to it: it is an earlier ball's, of a finished throw (the
+//! bus keeps the last estimate) or of one no throw started on (a ball that came while the arm
+//! was still returning).
 //!
 //! **Feedback.** `e_p` of eq. 20 is computed on the direct kinematics of the *commanded* joint
 //! positions, the reference the C4G's own servo tracks in mode 4. Closing `K_p = 500/s` at 2 ms
@@ -206,8 +206,6 @@ struct Throw {
     /// When the bounce that catch follows is (s), if it follows one.
     planned_bounce_secs: Option<f64>,
     catch: Option<CatchPlan>,
-    /// `t₀` of the estimates of this throw (CLOCK_MONOTONIC ns).
-    t0_nanos: Option<u64>,
     /// Since when the arm has rested at the end of the throw (s).
     at_rest_since_secs: Option<f64>,
 }
@@ -236,8 +234,6 @@ pub struct Controller {
     ready: JointVector,
     /// The latest time any detection saw the ball (s), across throws.
     ball_seen_secs: Option<f64>,
-    /// `t₀` of the estimates of the last finished throw.
-    finished_t0_nanos: Option<u64>,
 }
 
 /// Joint-space speed gain of the return to the ready pose near its end (1/s): the last
@@ -326,7 +322,6 @@ impl Controller {
             throw: Throw::default(),
             ready: JointVector::zeros(),
             ball_seen_secs: None,
-            finished_t0_nanos: None,
         })
     }
 
@@ -358,9 +353,6 @@ impl Controller {
     /// Forgets the throw and waits, holding still where it is, for the next one. Meant for when
     /// the arm is at rest; the command continues from the last one.
     pub fn reset_for_next_throw(&mut self) {
-        if self.throw.t0_nanos.is_some() {
-            self.finished_t0_nanos = self.throw.t0_nanos;
-        }
         self.throw = Throw::default();
         self.phase = Phase::Idle;
         self.gripper = GripperAction::Open;
@@ -651,19 +643,17 @@ impl Controller {
     fn ingest_estimate(&mut self, t: f64, estimate: &BallEstimate) {
         let key = (estimate.sequence, estimate.t0_nanos, estimate.flags);
         // `t₀` is the estimator's first detection of its throw: one well before this throw's
-        // first detection is a ball this controller never started on (module docs).
+        // first detection is an earlier ball's (module docs).
         let earlier_ball = self
             .throw
             .first_detection_secs
             .is_some_and(|first| self.secs(estimate.t0_nanos) < first - self.config.ball_lost_secs);
         if self.throw.last_estimate_key == Some(key)
             || !matches!(self.phase, Phase::Baseline | Phase::Tracking)
-            || self.finished_t0_nanos == Some(estimate.t0_nanos)
             || earlier_ball
         {
             return;
         }
-        self.throw.t0_nanos = Some(estimate.t0_nanos);
         self.throw.last_estimate_key = Some(key);
         self.throw.last_estimate_secs = Some(t);
         let rolling = MotionClass::try_from(estimate.motion_class) == Ok(MotionClass::Rolling);
