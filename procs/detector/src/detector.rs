@@ -134,6 +134,23 @@ pub enum DetectError {
 /// Full-resolution peaks kept from the confirmation of one coarse candidate.
 const CONFIRMED_PER_COARSE: usize = 3;
 
+/// Largest radius, as a multiple of a candidate's, of the ball it may be the lit cap of. A
+/// ball lit from above whose lower half is as dark as the floor behind it reads as its cap: a
+/// smaller circle through its upper rim and its terminator, centred above the ball's centre,
+/// which the verification then rejects. On the simulated camera's frames the ball's own
+/// circle still scores over `response_min` and fits its contour within 0.16 px; the caps'
+/// radii were 0.6–0.7 of the ball's.
+const CAP_GROWTH: f64 = 1.6;
+
+/// Most rejected candidates, and most unconfirmed coarse candidates, of a full-frame search
+/// whose grown circles are searched.
+const GROWN_CAPS: usize = 3;
+
+/// Largest RMS distance of a grown circle's contour points from it, in pixels, whatever its
+/// response (and at most `weak_max_residual_px`): a second guess must fit more closely. On
+/// the simulated camera's ball-free frames a grown circle fitted at 0.29 px.
+const GROWN_MAX_RESIDUAL_PX: f64 = 0.2;
+
 /// Least radius a circle keeps on a pyramid level it is searched on, in that level's pixels:
 /// smaller circles on a coarser level were found less often (see `pyramid_levels`).
 const MIN_COARSE_RADIUS_PX: usize = 8;
@@ -169,6 +186,10 @@ pub struct Detector {
     refiner: Refiner,
     small: Vec<u8>,
     coarse: Vec<Peak>,
+    /// Coarse candidates of the last full-frame search that no full-resolution peak
+    /// confirmed, at full resolution with the largest radius searched for them: they may be
+    /// a ball's lit cap all the same.
+    unconfirmed: Vec<Peak>,
     confirmed: Vec<Peak>,
     kept: Vec<Peak>,
     circles: Vec<Circle>,
@@ -218,6 +239,7 @@ impl Detector {
                 }
             ],
             coarse: Vec::with_capacity(config.coarse_candidates),
+            unconfirmed: Vec::with_capacity(config.coarse_candidates * levels),
             confirmed: Vec::with_capacity(confirmed_len),
             kept: Vec::with_capacity(confirmed_len),
             circles: Vec::with_capacity(config.max_candidates),
@@ -428,6 +450,7 @@ impl Detector {
         };
         self.searched = whole;
         self.confirmed.clear();
+        self.unconfirmed.clear();
         let levels = self.config.pyramid_levels;
         let c = &self.config;
         let coarse = Thresholds {
@@ -465,6 +488,39 @@ impl Detector {
         let weak = WeakFit {
             response_clear: self.config.response_clear,
             max_residual_px: self.config.weak_max_residual_px,
+        };
+        self.emit(image, Some(weak), follows_ball);
+        if self.circles.is_empty() {
+            let r_hi = ranges.into_iter().flatten().map(|(_, hi)| hi).max();
+            self.search_grown_caps(image, r_hi.unwrap_or(0), follows_ball);
+        }
+    }
+
+    /// When no candidate of a full-frame search verified: the best of them may be the lit
+    /// cap of a ball (see [`CAP_GROWTH`]), so the larger circles through each one's rim are
+    /// searched at full resolution and verified in turn.
+    fn search_grown_caps(&mut self, image: &GreyImage<'_>, r_hi: usize, follows_ball: bool) {
+        self.confirmed.clear();
+        let fine = self.config.full_resolution_thresholds();
+        let nk = self.kept.len().min(GROWN_CAPS);
+        let nu = self.unconfirmed.len().min(GROWN_CAPS);
+        for k in 0..nk + nu {
+            let cap = if k < nk {
+                self.kept[k]
+            } else {
+                self.unconfirmed[k - nk]
+            };
+            let lo = cap.radius + 1;
+            let hi = ((cap.radius as f64 * CAP_GROWTH).ceil() as usize).min(r_hi);
+            // Room for radius `hi` with its centre up to `hi − radius` from the cap's.
+            let half = (2 * hi).saturating_sub(cap.radius);
+            self.confirm(image, (cap.x, cap.y), half, (lo, hi), fine);
+        }
+        self.sort_confirmed();
+        self.finish();
+        let weak = WeakFit {
+            response_clear: f32::INFINITY,
+            max_residual_px: GROWN_MAX_RESIDUAL_PX.min(self.config.weak_max_residual_px),
         };
         self.emit(image, Some(weak), follows_ball);
     }
@@ -508,25 +564,48 @@ impl Detector {
             let p = self.coarse[k];
             let lo = (p.radius * step).saturating_sub(step).max(r_lo);
             let hi = (p.radius * step + step).min(r_hi);
-            if lo > hi {
-                continue;
-            }
             // Centres within ±step of the scaled-up centre, with room for radius `hi`.
-            let half = (step + hi) as i64;
-            let region = clip_square((p.x * step) as i64, (p.y * step) as i64, half, image);
-            self.searcher
-                .search(self.evaluation, image, region, lo, hi, fine);
-            // Clutter beside the ball can outscore it in the region; the verification of
-            // the sub-pixel step later tells them apart.
-            let room = self.confirmed.capacity() - self.confirmed.len();
-            let n = self
-                .searcher
-                .peaks
-                .len()
-                .min(CONFIRMED_PER_COARSE)
-                .min(room);
-            self.confirmed.extend_from_slice(&self.searcher.peaks[..n]);
+            let before = self.confirmed.len();
+            self.confirm(image, (p.x * step, p.y * step), step + hi, (lo, hi), fine);
+            if self.confirmed.len() == before
+                && self.unconfirmed.len() < self.unconfirmed.capacity()
+            {
+                self.unconfirmed.push(Peak {
+                    x: p.x * step,
+                    y: p.y * step,
+                    radius: hi,
+                    ..p
+                });
+            }
         }
+    }
+
+    /// Searches the square of pixels within `half` of `centre` for radii `lo..=hi` at full
+    /// resolution, and adds its best peaks to `confirmed`.
+    fn confirm(
+        &mut self,
+        image: &GreyImage<'_>,
+        (x, y): (usize, usize),
+        half: usize,
+        (lo, hi): (usize, usize),
+        thresholds: Thresholds,
+    ) {
+        if lo > hi {
+            return;
+        }
+        let region = clip_square(x as i64, y as i64, half as i64, image);
+        self.searcher
+            .search(self.evaluation, image, region, lo, hi, thresholds);
+        // Clutter beside the ball can outscore it in the region; the verification of the
+        // sub-pixel step later tells them apart.
+        let room = self.confirmed.capacity() - self.confirmed.len();
+        let n = self
+            .searcher
+            .peaks
+            .len()
+            .min(CONFIRMED_PER_COARSE)
+            .min(room);
+        self.confirmed.extend_from_slice(&self.searcher.peaks[..n]);
     }
 
     fn search_window(

@@ -1,9 +1,10 @@
 //! Full-frame detection on rendered frames with known truth: detection rate, no detection
-//! without a ball, several balls, the pyramid against the full search, and the weak-fit rule.
+//! without a ball, several balls, the pyramid against the full search, the weak-fit rule, and
+//! a ball that shows only its lit cap.
 
 mod common;
 
-use common::{Background, Ball, random_conditions, render};
+use common::{Background, Ball, Conditions, random_conditions, render};
 use detector::{Detector, DetectorConfig, GreyImage, SearchKind};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -186,4 +187,57 @@ fn a_weak_full_frame_candidate_is_kept_only_if_its_contour_fits_within_the_bound
         "{:?}",
         admitted.circles
     );
+}
+
+/// A ball lit from straight above whose unlit lower half has the grey of the floor behind it:
+/// only its lit cap stands out, and the cap reads as a smaller circle through the ball's upper
+/// rim and its terminator. The full-frame search must still find the ball's own circle: it
+/// grows the rejected cap, or a coarse candidate no full-resolution peak confirmed (without
+/// either, 3 of these 12 balls are missed; without the second, 1).
+#[test]
+fn a_ball_whose_lower_half_is_as_dark_as_the_floor_is_found_by_its_own_circle() {
+    let mut found = 0;
+    let trials = 12;
+    for seed in 0..trials {
+        let mut rng = ChaCha8Rng::seed_from_u64(100 + seed);
+        let floor = 70.0;
+        let background = Background {
+            base: floor,
+            gradient: (0.0, 0.0),
+            waves: Vec::new(),
+            rects: Vec::new(),
+        };
+        let (x, y) = (rng.random_range(40.0..88.0), rng.random_range(30.0..66.0));
+        let r = rng.random_range(11.0..16.0);
+        let ball = Ball {
+            x_px: x,
+            y_px: y,
+            radius_px: r,
+            blur_px: (0.0, 0.0),
+            // From above the ball (−y in the image), a little from the camera's side.
+            light: (0.0, -1.0, 0.2),
+            diffuse: 90.0,
+            ambient: floor,
+        };
+        let conditions = Conditions {
+            noise_sigma: 2.0,
+            gain: 1.0,
+        };
+        let pixels = render(&mut rng, 128, 96, &background, &[ball], &conditions);
+        let image = GreyImage::new(&pixels, 128, 96, 128).unwrap();
+        let config = DetectorConfig {
+            radius_min_px: 6,
+            radius_max_px: 20,
+            ..DetectorConfig::default()
+        };
+        let mut sut = Detector::new(config, 128, 96).unwrap();
+        let best = sut.detect(&image, 0).unwrap().circles.first().copied();
+        eprintln!("seed {seed}: ball ({x:.2}, {y:.2}) r {r:.2}: {best:?}");
+        if best
+            .is_some_and(|c| (c.x_px - x).hypot(c.y_px - y) < 1.0 && (c.radius_px - r).abs() < 1.0)
+        {
+            found += 1;
+        }
+    }
+    assert_eq!(found, trials, "{found} of {trials} balls found");
 }

@@ -106,12 +106,14 @@ struct Bounds {
 /// (a regression guard), and prints how they compare with the bounds.
 ///
 /// The bounds are NOT all met yet on the cell's rendered frames with the whole-frame
-/// search over 8–40 px. The detection rate is short of 99.5 % everywhere: the detector misses
-/// 1.5 % of still balls, 3.5 % of blurred ones and 4 % under 2–6 DN of noise. Most of the
-/// misses are balls lit from above whose lower half is as dark as the floor behind it: the lit
-/// cap alone reads as a smaller circle, its terminator as its lower rim. Under noise the
-/// coarse image, subsampled without smoothing, loses a few more, and a weak response must
-/// also fit its contour within `weak_max_residual_px`. The centre and radius errors meet the
+/// search over 8–40 px. The detection rate reaches 99.5 % only under light: the detector
+/// misses 1 % of still balls, 3 % of blurred ones and 1.5 % under 2–6 DN of noise. Most of
+/// the misses are balls lit from above whose lower half is as dark as the floor behind it:
+/// the lit cap alone reads as a smaller circle, its terminator as its lower rim. The search
+/// grows a rejected cap into the ball's own circle, but where the coarse level holds no
+/// candidate near the ball (under noise the coarse image, subsampled without smoothing,
+/// loses a few; on still frames clutter outranks the cap) nothing is there to grow. Large
+/// balls smeared by 8–12 px of blur are the rest. The centre and radius errors meet the
 /// bounds on still balls and under light; on blurred balls the centre error is 0.19 px, and
 /// under noise the step placement, which integrates the profile, is noisier than the
 /// inflection was (0.21 px against 0.14 px).
@@ -142,7 +144,7 @@ fn assert_reached(condition: Condition, seed: u64, reached: Bounds) {
 #[test]
 fn a_still_ball_is_found_with_sub_pixel_centre_and_radius() {
     let reached = Bounds {
-        detection_rate: 0.985,
+        detection_rate: 0.99,
         centre_rms_px: 0.135,
         radius_rms_px: 0.12,
     };
@@ -152,7 +154,7 @@ fn a_still_ball_is_found_with_sub_pixel_centre_and_radius() {
 #[test]
 fn a_ball_blurred_by_its_motion_and_the_cameras_is_found_near_its_mean_silhouette() {
     let reached = Bounds {
-        detection_rate: 0.965,
+        detection_rate: 0.97,
         centre_rms_px: 0.195,
         radius_rms_px: 0.17,
     };
@@ -162,7 +164,7 @@ fn a_ball_blurred_by_its_motion_and_the_cameras_is_found_near_its_mean_silhouett
 #[test]
 fn a_ball_under_sensor_noise_is_found_with_sub_pixel_accuracy() {
     let reached = Bounds {
-        detection_rate: 0.96,
+        detection_rate: 0.985,
         centre_rms_px: 0.22,
         radius_rms_px: 0.175,
     };
@@ -172,7 +174,7 @@ fn a_ball_under_sensor_noise_is_found_with_sub_pixel_accuracy() {
 #[test]
 fn a_ball_under_dim_or_bright_light_and_shadows_is_found_with_sub_pixel_accuracy() {
     let reached = Bounds {
-        detection_rate: 0.99,
+        detection_rate: 0.995,
         centre_rms_px: 0.15,
         radius_rms_px: 0.115,
     };
