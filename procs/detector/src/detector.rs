@@ -142,6 +142,10 @@ const CONFIRMED_PER_COARSE: usize = 3;
 /// radii were 0.6–0.7 of the ball's.
 const CAP_GROWTH: f64 = 1.6;
 
+/// Largest difference in centre coordinates and in radius, in pixels, of a grown circle from
+/// a rejected candidate that makes it that candidate's twin rather than another circle.
+const TWIN_PX: usize = 2;
+
 /// Most rejected candidates, and most unconfirmed coarse candidates, of a full-frame search
 /// whose grown circles are searched.
 const GROWN_CAPS: usize = 3;
@@ -516,7 +520,19 @@ impl Detector {
             let half = (2 * hi).saturating_sub(cap.radius);
             self.confirm(image, (cap.x, cap.y), half, (lo, hi), fine);
         }
-        self.sort_confirmed();
+        // A twin of a rejected candidate (within TWIN_PX of it in centre and radius) is
+        // verified after every other grown circle, so that it suppresses none of them: it
+        // is most often refused again, and it outranks the ball it would hide.
+        let caps = (&self.kept[..nk], &self.unconfirmed[..nu]);
+        let is_twin = |p: &Peak| {
+            caps.0.iter().chain(caps.1).any(|q| {
+                p.x.abs_diff(q.x) <= TWIN_PX
+                    && p.y.abs_diff(q.y) <= TWIN_PX
+                    && p.radius.abs_diff(q.radius) <= TWIN_PX
+            })
+        };
+        self.confirmed
+            .sort_unstable_by(|a, b| is_twin(a).cmp(&is_twin(b)).then(by_rank(a, b)));
         self.finish();
         let weak = WeakFit {
             response_clear: f32::INFINITY,
@@ -650,12 +666,7 @@ impl Detector {
 
     /// Confirmations come in coarse order; the full-resolution response decides.
     fn sort_confirmed(&mut self) {
-        self.confirmed.sort_unstable_by(|a, b| {
-            b.rank
-                .total_cmp(&a.rank)
-                .then(a.y.cmp(&b.y))
-                .then(a.x.cmp(&b.x))
-        });
+        self.confirmed.sort_unstable_by(by_rank);
     }
 
     /// The searcher's best peaks that are distinct circles, into `confirmed`: suppressing
@@ -738,6 +749,14 @@ impl Detector {
             self.circles.push(circle);
         }
     }
+}
+
+/// Best response first; ties by position, so that the order does not depend on the sort.
+fn by_rank(a: &Peak, b: &Peak) -> std::cmp::Ordering {
+    b.rank
+        .total_cmp(&a.rank)
+        .then(a.y.cmp(&b.y))
+        .then(a.x.cmp(&b.x))
 }
 
 /// The square of pixels within `half` of `(x, y)`, clipped to the image (empty when they

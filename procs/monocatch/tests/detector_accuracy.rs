@@ -107,14 +107,15 @@ struct Bounds {
 ///
 /// The bounds are NOT all met yet on the cell's rendered frames with the whole-frame
 /// search over 8–40 px. The detection rate reaches 99.5 % only under light: the detector
-/// misses 1 % of still balls, 3 % of blurred ones and 1.5 % under 2–6 DN of noise. Most of
+/// misses 1 % of still balls, 1.5 % of blurred ones and 1.5 % under 2–6 DN of noise. Most of
 /// the misses are balls lit from above whose lower half is as dark as the floor behind it:
 /// the lit cap alone reads as a smaller circle, its terminator as its lower rim. The search
 /// grows a rejected cap into the ball's own circle, but where the coarse level holds no
 /// candidate near the ball (under noise the coarse image, subsampled without smoothing,
-/// loses a few; on still frames clutter outranks the cap) nothing is there to grow. Large
-/// balls smeared by 8–12 px of blur are the rest. The centre and radius errors meet the
-/// bounds on still balls and under light; on blurred balls the centre error is 0.19 px, and
+/// loses a few; on still frames clutter outranks the cap) nothing is there to grow. The
+/// centre and radius errors meet the bounds on still balls and under light; on blurred balls
+/// the centre error is 0.195 px (0.189 px before growing also found three large balls
+/// smeared by 9–12 px, 0.1–0.6 px off), and
 /// under noise the step placement, which integrates the profile, is noisier than the
 /// inflection was (0.21 px against 0.14 px).
 fn assert_reached(condition: Condition, seed: u64, reached: Bounds) {
@@ -154,9 +155,9 @@ fn a_still_ball_is_found_with_sub_pixel_centre_and_radius() {
 #[test]
 fn a_ball_blurred_by_its_motion_and_the_cameras_is_found_near_its_mean_silhouette() {
     let reached = Bounds {
-        detection_rate: 0.97,
-        centre_rms_px: 0.195,
-        radius_rms_px: 0.17,
+        detection_rate: 0.985,
+        centre_rms_px: 0.2,
+        radius_rms_px: 0.18,
     };
     assert_reached(Condition::Blur, 12, reached);
 }
