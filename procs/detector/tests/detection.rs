@@ -192,8 +192,9 @@ fn a_weak_full_frame_candidate_is_kept_only_if_its_contour_fits_within_the_bound
 /// A ball lit from straight above whose unlit lower half has the grey of the floor behind it:
 /// only its lit cap stands out, and the cap reads as a smaller circle through the ball's upper
 /// rim and its terminator. The full-frame search must still find the ball's own circle: it
-/// grows the rejected cap, or a coarse candidate no full-resolution peak confirmed (without
-/// either, 3 of these 12 balls are missed; without the second, 1).
+/// grows the refused cap, or a coarse candidate no full-resolution peak confirmed. Without
+/// growing, 3 of these 12 balls are missed, and growing only the refused candidates finds
+/// none of the three: their caps were never confirmed at full resolution.
 #[test]
 fn a_ball_whose_lower_half_is_as_dark_as_the_floor_is_found_by_its_own_circle() {
     let mut found = 0;
