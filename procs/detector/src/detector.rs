@@ -483,7 +483,7 @@ impl Detector {
                     r_hi.min((MIN_COARSE_RADIUS_PX << (level + 1)) - 1)
                 };
                 if band_lo <= band_hi {
-                    self.search_pyramid(image, level, band_lo, band_hi, coarse, fine);
+                    self.search_pyramid(image, level, (band_lo, band_hi), (coarse, fine), true);
                 }
             }
         }
@@ -543,15 +543,15 @@ impl Detector {
 
     /// IV-C: search every 2^L-th row and column for radii r/2^L, then confirm each coarse
     /// candidate at full resolution within 2^L pixels and radii of its scaled-up circle, into
-    /// `confirmed`.
+    /// `confirmed`. With `note_unconfirmed` (a full-frame search, whose image is the whole
+    /// frame) the candidates no peak confirmed go to `unconfirmed`.
     fn search_pyramid(
         &mut self,
         image: &GreyImage<'_>,
         level: u32,
-        r_lo: usize,
-        r_hi: usize,
-        coarse: Thresholds,
-        fine: Thresholds,
+        (r_lo, r_hi): (usize, usize),
+        (coarse, fine): (Thresholds, Thresholds),
+        note_unconfirmed: bool,
     ) {
         let step = 1usize << level;
         let (sw, sh) = subsample(image, step, &mut self.small);
@@ -583,7 +583,8 @@ impl Detector {
             // Centres within ±step of the scaled-up centre, with room for radius `hi`.
             let before = self.confirmed.len();
             self.confirm(image, (p.x * step, p.y * step), step + hi, (lo, hi), fine);
-            if self.confirmed.len() == before
+            if note_unconfirmed
+                && self.confirmed.len() == before
                 && self.unconfirmed.len() < self.unconfirmed.capacity()
             {
                 self.unconfirmed.push(Peak {
@@ -647,7 +648,7 @@ impl Detector {
         match level {
             Some(level) => {
                 let view = image.crop(region);
-                self.search_pyramid(&view, level, lo, hi, thresholds, thresholds);
+                self.search_pyramid(&view, level, (lo, hi), (thresholds, thresholds), false);
                 for p in &mut self.confirmed {
                     p.x += region.x0;
                     p.y += region.y0;
