@@ -6,6 +6,7 @@ use thiserror::Error;
 use crate::affinity::{Evaluation, EvaluationError};
 use crate::config::{ConfigError, DetectorConfig};
 use crate::image::{GreyImage, subsample};
+use crate::kernel::Sweep;
 use crate::search::{Peak, Searcher, Thresholds, suppress_non_maxima};
 use crate::sobel::Region;
 use crate::subpixel::Refiner;
@@ -464,8 +465,14 @@ impl Detector {
         let fine = c.full_resolution_thresholds();
         for (r_lo, r_hi) in ranges.into_iter().flatten() {
             if levels == 0 {
-                self.searcher
-                    .search(self.evaluation, image, whole, r_lo, r_hi, fine);
+                self.searcher.search(
+                    self.evaluation,
+                    image,
+                    whole,
+                    (r_lo, r_hi),
+                    Sweep::Every,
+                    fine,
+                );
                 self.keep_distinct_peaks();
                 continue;
             }
@@ -568,8 +575,14 @@ impl Detector {
         };
         let (c_lo, c_hi) = ((r_lo / step).max(1), r_hi.div_ceil(step));
         let c = &self.config;
-        self.searcher
-            .search(self.evaluation, &small, whole, c_lo, c_hi, coarse);
+        self.searcher.search(
+            self.evaluation,
+            &small,
+            whole,
+            (c_lo, c_hi),
+            Sweep::Sparse,
+            coarse,
+        );
         // The best local maxima, without suppression: a confirmation searches only ±1 pixel
         // and radius of its coarse circle, so suppressing a neighbour would leave it unsearched,
         // and the neighbour is often the ball's rim beside the stronger pattern of its shading.
@@ -611,8 +624,14 @@ impl Detector {
             return;
         }
         let region = clip_square(x as i64, y as i64, half as i64, image);
-        self.searcher
-            .search(self.evaluation, image, region, lo, hi, thresholds);
+        self.searcher.search(
+            self.evaluation,
+            image,
+            region,
+            (lo, hi),
+            Sweep::Every,
+            thresholds,
+        );
         // Clutter beside the ball can outscore it in the region; the verification of the
         // sub-pixel step later tells them apart.
         let room = self.confirmed.capacity() - self.confirmed.len();
@@ -656,8 +675,14 @@ impl Detector {
                 self.sort_confirmed();
             }
             None => {
-                self.searcher
-                    .search(self.evaluation, image, region, lo, hi, thresholds);
+                self.searcher.search(
+                    self.evaluation,
+                    image,
+                    region,
+                    (lo, hi),
+                    Sweep::Every,
+                    thresholds,
+                );
                 self.keep_distinct_peaks();
             }
         }

@@ -1,5 +1,40 @@
 //! Sparse circular kernels K_r of radial unit vectors on a Bresenham circle (eq. 4).
 
+/// Smallest radius whose circle a [`Sweep::Sparse`] response sweep visits at every other
+/// point.
+pub(crate) const SPARSE_SWEEP_MIN_RADIUS: usize = 12;
+
+/// Which points of a circle the response sweep S_r visits.
+///
+/// The coarse level of the pyramid sweeps [`Sweep::Sparse`]: from
+/// [`SPARSE_SWEEP_MIN_RADIUS`] on, every other point of the circle, the same ones in each
+/// quarter, so the set keeps the circle's 4-fold symmetry and a uniform field still responds
+/// zero. Neighbouring points of such a circle are at most 1.4 px apart and the gradient they
+/// sample is smoothed over the 3×3 Sobel support, and that sweep (level 1, coarse radii 4–16
+/// over 256×184 for a whole frame at r 8–40) is most of a full-frame search: it takes about a
+/// fifth off its time (`procs/detector/README.md`). Each coarse candidate is then confirmed at
+/// full resolution over [`Sweep::Every`] point, and the affinity A_r that eq. 3 thresholds is
+/// always summed over the whole circle. At full resolution half the points lost a lit ball
+/// (1 of the 12 of `tests/detection.rs`'s lit-cap test), and from coarse radius 8 or 10 a noisy
+/// one of the accuracy test's; from 12 on the coarse level no figure of either changed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Sweep {
+    /// Every point of the circle.
+    Every,
+    /// Every other point from [`SPARSE_SWEEP_MIN_RADIUS`] on.
+    Sparse,
+}
+
+/// The points a response sweep visits, with the double-angle form (cos 2φ, sin 2φ) of each
+/// one's radial direction φ.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct SweepPoints<'a> {
+    pub dx: &'a [i32],
+    pub dy: &'a [i32],
+    pub w2x: &'a [f32],
+    pub w2y: &'a [f32],
+}
+
 /// The sparse kernel K_r of eq. 4 for one radius: the points P of the digital circle Ψ_r
 /// around the origin and, at each, the radial unit vector r_P = P/|P|.
 ///
@@ -21,6 +56,17 @@ pub(crate) struct CircleKernel {
     pub w2x: Vec<f32>,
     /// sin 2φ of each radial direction φ.
     pub w2y: Vec<f32>,
+    /// The points of a [`Sweep::Sparse`] sweep, from [`SPARSE_SWEEP_MIN_RADIUS`] on.
+    sparse: Option<SparsePoints>,
+}
+
+/// Every other point of a [`CircleKernel`], as [`SweepPoints`] shows them.
+#[derive(Debug, Clone, Default)]
+struct SparsePoints {
+    dx: Vec<i32>,
+    dy: Vec<i32>,
+    w2x: Vec<f32>,
+    w2y: Vec<f32>,
 }
 
 impl CircleKernel {
@@ -39,6 +85,7 @@ impl CircleKernel {
             wy: Vec::with_capacity(points.len()),
             w2x: Vec::with_capacity(points.len()),
             w2y: Vec::with_capacity(points.len()),
+            sparse: None,
         };
         for (x, y) in points {
             let norm = f64::from(x).hypot(f64::from(y));
@@ -50,7 +97,38 @@ impl CircleKernel {
             kernel.w2x.push(((x * x - y * y) / (norm * norm)) as f32);
             kernel.w2y.push((2.0 * x * y / (norm * norm)) as f32);
         }
+        if radius >= SPARSE_SWEEP_MIN_RADIUS {
+            // Sorted by angle, a quarter turn moves point k to k + p: the same indices in each
+            // quarter keep the 4-fold symmetry.
+            let quarter = kernel.len() / 4;
+            let mut sparse = SparsePoints::default();
+            for k in (0..kernel.len()).filter(|k| (k % quarter).is_multiple_of(2)) {
+                sparse.dx.push(kernel.dx[k]);
+                sparse.dy.push(kernel.dy[k]);
+                sparse.w2x.push(kernel.w2x[k]);
+                sparse.w2y.push(kernel.w2y[k]);
+            }
+            kernel.sparse = Some(sparse);
+        }
         kernel
+    }
+
+    /// The points `sweep` visits.
+    pub fn sweep_points(&self, sweep: Sweep) -> SweepPoints<'_> {
+        match (sweep, &self.sparse) {
+            (Sweep::Sparse, Some(sparse)) => SweepPoints {
+                dx: &sparse.dx,
+                dy: &sparse.dy,
+                w2x: &sparse.w2x,
+                w2y: &sparse.w2y,
+            },
+            _ => SweepPoints {
+                dx: &self.dx,
+                dy: &self.dy,
+                w2x: &self.w2x,
+                w2y: &self.w2y,
+            },
+        }
     }
 
     /// Number of points, 4p.
@@ -130,6 +208,47 @@ mod tests {
             for k in 0..sut.len() {
                 let (x, y) = (-sut.dy[k], sut.dx[k]);
                 assert!((0..sut.len()).any(|m| sut.dx[m] == x && sut.dy[m] == y));
+            }
+        }
+    }
+
+    #[test]
+    fn a_sparse_sweep_takes_every_other_point_of_a_large_circle_in_each_quarter() {
+        for r in 1..=60 {
+            let sut = CircleKernel::new(r);
+            let every = sut.sweep_points(Sweep::Every);
+            assert_eq!(every.dx, &sut.dx[..]);
+            assert_eq!(every.w2y, &sut.w2y[..]);
+            let sparse = sut.sweep_points(Sweep::Sparse);
+            // Every other point of each quarter of p points, its first included.
+            let expected = if r < SPARSE_SWEEP_MIN_RADIUS {
+                sut.len()
+            } else {
+                (sut.len() / 4).div_ceil(2) * 4
+            };
+            assert_eq!(sparse.dx.len(), expected, "r = {r}");
+            assert_eq!(sparse.w2y.len(), expected, "r = {r}");
+            for k in 0..sparse.dx.len() {
+                let (x, y) = (sparse.dx[k], sparse.dy[k]);
+                // A point of the circle, with the double angle of its radial direction.
+                let m = (0..sut.len())
+                    .find(|&m| sut.dx[m] == x && sut.dy[m] == y)
+                    .expect("a point of the circle");
+                assert_eq!((sparse.w2x[k], sparse.w2y[k]), (sut.w2x[m], sut.w2y[m]));
+                // A quarter turn maps the swept points onto themselves.
+                let (rx, ry) = (-y, x);
+                assert!(
+                    (0..sparse.dx.len()).any(|n| sparse.dx[n] == rx && sparse.dy[n] == ry),
+                    "r = {r}: ({x}, {y}) turned a quarter is not swept"
+                );
+            }
+            // Consecutive swept points are at most one skipped point apart.
+            for k in 0..sparse.dx.len() {
+                let n = (k + 1) % sparse.dx.len();
+                let gap = (sparse.dx[n] - sparse.dx[k])
+                    .abs()
+                    .max((sparse.dy[n] - sparse.dy[k]).abs());
+                assert!(gap <= 2, "r = {r}: gap {gap}");
             }
         }
     }

@@ -15,7 +15,7 @@
 
 use crate::affinity::{Evaluation, PlacedKernel, response_row};
 use crate::image::GreyImage;
-use crate::kernel::CircleKernel;
+use crate::kernel::{CircleKernel, Sweep};
 use crate::sobel::{Region, contrast_normalised_sobel};
 
 /// An integer circle: a centre pixel, a radius, the affinity A_r there and the response S_r
@@ -88,15 +88,15 @@ impl Searcher {
     /// `r_lo..=r_hi` is a local maximum over its 8 neighbours and reaches `thresholds`, with
     /// the affinity A_r of that radius, and leaves them in `peaks`, best first. Centres for
     /// radius r are those of Ξ_r of the region (eq. 3): at least r pixels inside it, so the
-    /// circle lies in the region. `region` must lie inside the image, `r_hi` must not exceed
-    /// [`Self::radius_max`].
+    /// circle lies in the region. `sweep` picks the points S_r visits (see [`Sweep`]).
+    /// `region` must lie inside the image, `r_hi` must not exceed [`Self::radius_max`].
     pub fn search(
         &mut self,
         evaluation: Evaluation,
         image: &GreyImage<'_>,
         region: Region,
-        r_lo: usize,
-        r_hi: usize,
+        (r_lo, r_hi): (usize, usize),
+        sweep: Sweep,
         thresholds: Thresholds,
     ) {
         self.peaks.clear();
@@ -127,19 +127,19 @@ impl Searcher {
             if 2 * r + 1 > region.width.min(region.height) {
                 break;
             }
-            let kernel = &self.kernels[r - 1];
+            let points = self.kernels[r - 1].sweep_points(sweep);
             self.offsets.clear();
             self.offsets.extend(
-                kernel
+                points
                     .dx
                     .iter()
-                    .zip(&kernel.dy)
+                    .zip(points.dy)
                     .map(|(&dx, &dy)| dy as isize * rw as isize + dx as isize),
             );
             let placed = PlacedKernel {
                 offsets: &self.offsets,
-                wx: &kernel.w2x,
-                wy: &kernel.w2y,
+                wx: points.w2x,
+                wy: points.w2y,
                 min_offset: self.offsets.iter().copied().min().unwrap_or(0),
                 max_offset: self.offsets.iter().copied().max().unwrap_or(0),
             };
@@ -291,7 +291,14 @@ mod tests {
             alpha_min: 0.5,
             response_min: 0.3,
         };
-        sut.search(Evaluation::Portable, &image, region, 6, 12, thresholds);
+        sut.search(
+            Evaluation::Portable,
+            &image,
+            region,
+            (6, 12),
+            Sweep::Every,
+            thresholds,
+        );
         let best = sut.peaks[0];
         assert_eq!((best.x, best.y, best.radius), (27, 22, 9));
         // An aliased binary disc has staircase edges of purity |C| ≈ 0.8, so A ≈ 0.6; flat
@@ -300,6 +307,45 @@ mod tests {
         let mut kept = Vec::new();
         suppress_non_maxima(&sut.peaks, 1.0, 5, &mut kept);
         assert_eq!(kept.len(), 1, "one disc, one candidate: {kept:?}");
+    }
+
+    /// A sparse sweep ranks a large disc's centre and radius first too, with the affinity of
+    /// the whole circle: the one it reports is the full sweep's, bit for bit.
+    #[test]
+    fn a_sparse_sweep_finds_a_large_disc_with_the_whole_circles_affinity() {
+        let (w, h) = (90, 80);
+        let pixels = disc_image(w, h, 41, 38, 19.0);
+        let image = GreyImage::new(&pixels, w, h, w).unwrap();
+        let mut sut = Searcher::new(w, h, 24);
+        let region = Region {
+            x0: 0,
+            y0: 0,
+            width: w,
+            height: h,
+        };
+        let thresholds = Thresholds {
+            alpha_min: 0.5,
+            response_min: 0.3,
+        };
+        let mut best = |sweep: Sweep| {
+            sut.search(
+                Evaluation::Portable,
+                &image,
+                region,
+                (14, 24),
+                sweep,
+                thresholds,
+            );
+            sut.peaks[0]
+        };
+        let (every, sparse) = (best(Sweep::Every), best(Sweep::Sparse));
+        assert_eq!((sparse.x, sparse.y, sparse.radius), (41, 38, 19));
+        assert_eq!((every.x, every.y, every.radius), (41, 38, 19));
+        assert_eq!(sparse.score.to_bits(), every.score.to_bits());
+        assert!(
+            sparse.rank > 0.5 && sparse.rank != every.rank,
+            "{sparse:?} {every:?}"
+        );
     }
 
     /// A ball lit from above: bright at the top, shaded down to the background's grey at the
@@ -333,7 +379,14 @@ mod tests {
             alpha_min: 0.3,
             response_min: 0.2,
         };
-        sut.search(Evaluation::Portable, &image, region, 6, 22, thresholds);
+        sut.search(
+            Evaluation::Portable,
+            &image,
+            region,
+            (6, 22),
+            Sweep::Every,
+            thresholds,
+        );
         let best = sut.peaks[0];
         assert!(
             (best.x as f64 - xc).abs() <= 1.0
@@ -359,7 +412,14 @@ mod tests {
             alpha_min: 0.1,
             response_min: 0.01,
         };
-        sut.search(Evaluation::Portable, &image, region, 3, 10, low);
+        sut.search(
+            Evaluation::Portable,
+            &image,
+            region,
+            (3, 10),
+            Sweep::Every,
+            low,
+        );
         assert!(sut.peaks.is_empty());
         let tiny = Region {
             x0: 5,
@@ -371,7 +431,14 @@ mod tests {
             alpha_min: 0.0,
             response_min: 0.0,
         };
-        sut.search(Evaluation::Portable, &image, tiny, 3, 10, none);
+        sut.search(
+            Evaluation::Portable,
+            &image,
+            tiny,
+            (3, 10),
+            Sweep::Every,
+            none,
+        );
         assert!(sut.peaks.is_empty());
     }
 
