@@ -4,7 +4,8 @@ Reads two datasets written by `monocatch dataset` (one to tune OpenCV on, one to
 runs `monocatch detect --json --time` and cv2.HoughCircles (HOUGH_GRADIENT and
 HOUGH_GRADIENT_ALT) on the same PNG files, and prints per condition each tool's centre and
 radius error (RMS over the frames where it found the ball), misses, false detections and mean
-detection time per frame (decoding excluded for both).
+detection time per frame (decoding excluded for both; both on one core, each frame's fastest of
+three runs, the tools alternating).
 
 A detection is the ball when the tool's best circle lies within half the true radius of the
 true centre and its radius within a quarter of the true radius; a best circle that is not the
@@ -15,6 +16,7 @@ import argparse
 import itertools
 import json
 import math
+import os
 import pathlib
 import subprocess
 import time
@@ -72,6 +74,9 @@ def hough(image, method, params):
     return best, took
 
 
+# Timed runs of every tool over the frames; each frame's fastest counts.
+ROUNDS = 3
+
 GRIDS = {
     "HOUGH_GRADIENT": (cv2.HOUGH_GRADIENT, {
         "dp": [1.0, 1.5], "param1": [60, 100, 150], "param2": [15, 20, 30, 40],
@@ -128,20 +133,31 @@ def main():
     parser.add_argument("--tuning", required=True, type=pathlib.Path, help="dataset to tune OpenCV on")
     parser.add_argument("--data", required=True, type=pathlib.Path, help="dataset to measure on")
     args = parser.parse_args()
-    # One core each: monocatch's detector searches a frame on one thread.
+    # One thread each, on the same core: monocatch's detector searches a frame on one thread.
     cv2.setNumThreads(1)
+    os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
 
     tuning = load(args.tuning)
     tuning_images = [cv2.imread(str(f["path"]), cv2.IMREAD_GRAYSCALE) for f in tuning]
     frames = load(args.data)
     images = [cv2.imread(str(f["path"]), cv2.IMREAD_GRAYSCALE) for f in frames]
 
-    tools = {"monocatch": run_monocatch(args.monocatch, frames)}
+    tuned = {}
     for name in GRIDS:
         (wrong, rms), params = tune(name, tuning, tuning_images)
         print(f"{name}: tuned on {len(tuning)} frames to {params} "
               f"({wrong} wrong frames, centre RMS {rms:.3f} px)")
-        tools[name] = [hough(image, GRIDS[name][0], params) for image in images]
+        tuned[name] = params
+    # On a shared machine a tool measured while a neighbour was busy looks slower: every tool
+    # runs ROUNDS times, the tools alternating, and each frame keeps its fastest time.
+    tools = {}
+    for _ in range(ROUNDS):
+        runs = {"monocatch": run_monocatch(args.monocatch, frames)}
+        for name, params in tuned.items():
+            runs[name] = [hough(image, GRIDS[name][0], params) for image in images]
+        for name, results in runs.items():
+            kept = tools.setdefault(name, results)
+            tools[name] = [(best, min(took, was)) for (best, took), (_, was) in zip(results, kept)]
 
     conditions = list(dict.fromkeys(f["condition"] for f in frames))
     print()
