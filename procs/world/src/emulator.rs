@@ -24,8 +24,10 @@
 //! and dropped ([`EmulatorCounters`]); nothing the PC sends can make the emulator panic.
 
 mod config;
+mod schedule;
 
 pub use config::{DeadlinePolicy, EmulatorConfig, EmulatorCreateError, ParsePolicyError};
+pub use schedule::PacketSchedule;
 
 use crate::arm::{ArmModel, JointTarget};
 use config::build_init_packet;

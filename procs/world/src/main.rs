@@ -29,7 +29,7 @@ use shared_types::realtime::{RealtimeSettings, enter_realtime};
 use shared_types::services::{CELL_EVENTS, DEFAULT_DOMAIN, GRIPPER, TRUTH};
 use shared_types::udp::StampedSocket;
 use world::cell::{Cell, CellConfig};
-use world::emulator::{DeadlinePolicy, EmulatorConfig, EmulatorPhase, ReplyEffect};
+use world::emulator::{DeadlinePolicy, EmulatorConfig, EmulatorPhase, PacketSchedule, ReplyEffect};
 use world::truth_log::{write_header, write_row};
 use world::{READY_WAIT_MAX_S, Scenario, Throw, ThrowClass, ThrowGenerator};
 
@@ -178,7 +178,7 @@ fn main() -> anyhow::Result<()> {
     let mut generator_done = false;
     let mut packet = vec![0_u8; INIT_PACKET_LEN];
     let mut received = vec![0_u8; 2048];
-    let mut next_cycle = start_nanos;
+    let mut schedule = PacketSchedule::new(start_nanos, cycle_nanos, step_nanos);
     let mut at_rest_since: Option<u64> = None;
     let mut tick = start_nanos;
     let mut send_failures = 0_u64;
@@ -205,10 +205,7 @@ fn main() -> anyhow::Result<()> {
                 Err(e) => tracing::warn!("gripper command ignored: {e}"),
             }
         }
-        if tick >= next_cycle {
-            while next_cycle <= tick {
-                next_cycle += cycle_nanos;
-            }
+        if schedule.due(tick, monotonic_nanos()) {
             let len = cell.c4g_packet(tick, &mut packet)?;
             // Behind its tick (the physics, a preemption), the reply's deadline runs from now.
             cell.emulator_mut().packet_left_at(monotonic_nanos());
@@ -295,6 +292,7 @@ fn main() -> anyhow::Result<()> {
         wrong_sequence = counters.wrong_sequence,
         missed = counters.missed,
         handshake_restarts = counters.handshake_restarts,
+        unsent = schedule.unsent(),
         send_failures,
         "C4G counters"
     );
