@@ -265,6 +265,22 @@ pub(crate) fn suppress_non_maxima(sorted: &[Peak], factor: f64, max: usize, out:
 mod tests {
     use super::*;
 
+    /// The whole of a `w`×`h` image.
+    fn whole(w: usize, h: usize) -> Region {
+        Region {
+            x0: 0,
+            y0: 0,
+            width: w,
+            height: h,
+        }
+    }
+
+    /// Thresholds a clean binary disc clears.
+    const DISC_THRESHOLDS: Thresholds = Thresholds {
+        alpha_min: 0.5,
+        response_min: 0.3,
+    };
+
     /// A sharp disc of radius 9 centred on a pixel, drawn by exact point-in-circle tests.
     fn disc_image(w: usize, h: usize, xc: usize, yc: usize, r: f64) -> Vec<u8> {
         (0..w * h)
@@ -281,23 +297,14 @@ mod tests {
         let pixels = disc_image(w, h, 27, 22, 9.0);
         let image = GreyImage::new(&pixels, w, h, w).unwrap();
         let mut sut = Searcher::new(w, h, 14);
-        let region = Region {
-            x0: 0,
-            y0: 0,
-            width: w,
-            height: h,
-        };
-        let thresholds = Thresholds {
-            alpha_min: 0.5,
-            response_min: 0.3,
-        };
+        let region = whole(w, h);
         sut.search(
             Evaluation::Portable,
             &image,
             region,
             (6, 12),
             Sweep::Every,
-            thresholds,
+            DISC_THRESHOLDS,
         );
         let best = sut.peaks[0];
         assert_eq!((best.x, best.y, best.radius), (27, 22, 9));
@@ -317,16 +324,7 @@ mod tests {
         let pixels = disc_image(w, h, 41, 38, 19.0);
         let image = GreyImage::new(&pixels, w, h, w).unwrap();
         let mut sut = Searcher::new(w, h, 24);
-        let region = Region {
-            x0: 0,
-            y0: 0,
-            width: w,
-            height: h,
-        };
-        let thresholds = Thresholds {
-            alpha_min: 0.5,
-            response_min: 0.3,
-        };
+        let region = whole(w, h);
         let mut best = |sweep: Sweep| {
             sut.search(
                 Evaluation::Portable,
@@ -334,7 +332,7 @@ mod tests {
                 region,
                 (14, 24),
                 sweep,
-                thresholds,
+                DISC_THRESHOLDS,
             );
             sut.peaks[0]
         };
@@ -369,12 +367,7 @@ mod tests {
             .collect();
         let image = GreyImage::new(&pixels, w, h, w).unwrap();
         let mut sut = Searcher::new(w, h, 24);
-        let region = Region {
-            x0: 0,
-            y0: 0,
-            width: w,
-            height: h,
-        };
+        let region = whole(w, h);
         let thresholds = Thresholds {
             alpha_min: 0.3,
             response_min: 0.2,
@@ -402,12 +395,7 @@ mod tests {
         let pixels = vec![77u8; w * h];
         let image = GreyImage::new(&pixels, w, h, w).unwrap();
         let mut sut = Searcher::new(w, h, 10);
-        let region = Region {
-            x0: 0,
-            y0: 0,
-            width: w,
-            height: h,
-        };
+        let region = whole(w, h);
         let low = Thresholds {
             alpha_min: 0.1,
             response_min: 0.01,
