@@ -2,26 +2,27 @@
 
 /// Smallest radius whose circle a [`Sweep::Sparse`] response sweep visits at every other
 /// point.
-pub(crate) const SPARSE_SWEEP_MIN_RADIUS: usize = 12;
+pub(crate) const SPARSE_SWEEP_MIN_RADIUS_PX: usize = 12;
 
 /// Which points of a circle the response sweep S_r visits.
 ///
 /// The coarse level of the pyramid sweeps [`Sweep::Sparse`]: from
-/// [`SPARSE_SWEEP_MIN_RADIUS`] on, every other point of the circle, the same ones in each
+/// [`SPARSE_SWEEP_MIN_RADIUS_PX`] on, every other point of the circle, the same ones in each
 /// quarter, so the set keeps the circle's 4-fold symmetry and a uniform field still responds
 /// zero. Neighbouring points of such a circle are at most 1.4 px apart and the gradient they
 /// sample is smoothed over the 3×3 Sobel support, and that sweep (level 1, coarse radii 4–16
 /// over 256×184 for a whole frame at r 8–40) is most of a full-frame search: it takes about a
 /// fifth off its time (`procs/detector/README.md`). Each coarse candidate is then confirmed at
 /// full resolution over [`Sweep::Every`] point, and the affinity A_r that eq. 3 thresholds is
-/// always summed over the whole circle. At full resolution half the points lost a lit ball
+/// always summed over the whole circle. A tracking window large enough for the pyramid (its
+/// smallest radius 16 px or more) sweeps its coarse level so too. At full resolution half the points lost a lit ball
 /// (1 of the 12 of `tests/detection.rs`'s lit-cap test), and from coarse radius 8 or 10 a noisy
 /// one of the accuracy test's; from 12 on the coarse level no figure of either changed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) enum Sweep {
     /// Every point of the circle.
     Every,
-    /// Every other point from [`SPARSE_SWEEP_MIN_RADIUS`] on.
+    /// Every other point from [`SPARSE_SWEEP_MIN_RADIUS_PX`] on.
     Sparse,
 }
 
@@ -56,7 +57,7 @@ pub(crate) struct CircleKernel {
     pub w2x: Vec<f32>,
     /// sin 2φ of each radial direction φ.
     pub w2y: Vec<f32>,
-    /// The points of a [`Sweep::Sparse`] sweep, from [`SPARSE_SWEEP_MIN_RADIUS`] on.
+    /// The points of a [`Sweep::Sparse`] sweep, from [`SPARSE_SWEEP_MIN_RADIUS_PX`] on.
     sparse: Option<SparsePoints>,
 }
 
@@ -97,7 +98,7 @@ impl CircleKernel {
             kernel.w2x.push(((x * x - y * y) / (norm * norm)) as f32);
             kernel.w2y.push((2.0 * x * y / (norm * norm)) as f32);
         }
-        if radius >= SPARSE_SWEEP_MIN_RADIUS {
+        if radius >= SPARSE_SWEEP_MIN_RADIUS_PX {
             // Sorted by angle, a quarter turn moves point k to k + p: the same indices in each
             // quarter keep the 4-fold symmetry.
             let quarter = kernel.len() / 4;
@@ -221,7 +222,7 @@ mod tests {
             assert_eq!(every.w2y, &sut.w2y[..]);
             let sparse = sut.sweep_points(Sweep::Sparse);
             // Every other point of each quarter of p points, its first included.
-            let expected = if r < SPARSE_SWEEP_MIN_RADIUS {
+            let expected = if r < SPARSE_SWEEP_MIN_RADIUS_PX {
                 sut.len()
             } else {
                 (sut.len() / 4).div_ceil(2) * 4

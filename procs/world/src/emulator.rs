@@ -1,5 +1,7 @@
 //! The C4G side of C4G Open, as a state machine fed bytes: the C4G is the UDP client and sends a
-//! packet every 2 ms cycle; the PC must answer each one within the cycle.
+//! packet every 2 ms cycle; the PC must answer each one within the cycle. When the packets go
+//! out is the process's to decide: [`PacketSchedule`] holds one back while the physics is behind
+//! the clock.
 //!
 //! Start-up ([`EmulatorPhase`]): [`SYNC_PACKETS_BEFORE_INIT`] synchronisation packets (sequence
 //! 1…9), the [`INIT_PACKET_LEN`]-byte init packet at sequence [`INIT_SEQUENCE`](shared_types::c4g::INIT_SEQUENCE) announcing the

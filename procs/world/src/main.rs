@@ -3,7 +3,8 @@
 //! Every physics step (the scenario's, ≤ 0.5 ms) on absolute CLOCK_MONOTONIC deadlines it steps
 //! the cell and publishes its ground truth on the truth service (stamped with the time of that
 //! state); every 2 ms it sends the C4G's packet to the controller over UDP and takes the replies
-//! that come back within the cycle. It takes gripper commands from the controller, publishes the
+//! that come back within the cycle. While its physics runs behind the clock a packet waits for
+//! it (`PacketSchedule`), and the cycles passed meanwhile go unsent. It takes gripper commands from the controller, publishes the
 //! cell's events, writes the 250 Hz motion-capture log, and logs each throw's outcome and, at
 //! exit, the C4G's counters. Before a controller answers, the C4G keeps sending synchronisation
 //! packets; after a drive-off it restarts its handshake once the arm is at rest. As a person
@@ -90,6 +91,10 @@ const RESTART_AFTER_REST_NANOS: u64 = 1_000_000_000;
 const SCHEDULE_AHEAD_NANOS: u64 = 200_000_000;
 /// How often the socket is polled for replies while waiting for the next step (ns).
 const REPLY_POLL_NANOS: u64 = 100_000;
+/// Longest a C4G packet waits for the physics to catch up with the clock before it goes out
+/// stale (ns): ten cycles, far beyond the few milliseconds a preemption costs, so only a
+/// physics slower than real time sends one, and the link and its handshake still go on.
+const MAX_HOLD_NANOS: u64 = 20_000_000;
 
 fn main() -> anyhow::Result<()> {
     tracing_subscriber::fmt()
@@ -178,7 +183,7 @@ fn main() -> anyhow::Result<()> {
     let mut generator_done = false;
     let mut packet = vec![0_u8; INIT_PACKET_LEN];
     let mut received = vec![0_u8; 2048];
-    let mut schedule = PacketSchedule::new(start_nanos, cycle_nanos, step_nanos);
+    let mut schedule = PacketSchedule::new(start_nanos, cycle_nanos, step_nanos, MAX_HOLD_NANOS);
     let mut at_rest_since: Option<u64> = None;
     let mut tick = start_nanos;
     let mut send_failures = 0_u64;
@@ -293,6 +298,7 @@ fn main() -> anyhow::Result<()> {
         missed = counters.missed,
         handshake_restarts = counters.handshake_restarts,
         unsent = schedule.unsent(),
+        stale = schedule.stale(),
         send_failures,
         "C4G counters"
     );
