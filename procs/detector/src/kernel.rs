@@ -15,9 +15,10 @@ pub(crate) const SPARSE_SWEEP_MIN_RADIUS_PX: usize = 12;
 /// fifth off its time (`procs/detector/README.md`). Each coarse candidate is then confirmed at
 /// full resolution over [`Sweep::Every`] point, and the affinity A_r that eq. 3 thresholds is
 /// always summed over the whole circle. A tracking window large enough for the pyramid (its
-/// smallest radius 16 px or more) sweeps its coarse level so too. At full resolution half the points lost a lit ball
-/// (1 of the 12 of `tests/detection.rs`'s lit-cap test), and from coarse radius 8 or 10 a noisy
-/// one of the accuracy test's; from 12 on the coarse level no figure of either changed.
+/// smallest radius 16 px or more) sweeps its coarse level so too. At full resolution half the
+/// points lost a lit ball (1 of the 12 of `tests/detection.rs`'s lit-cap test), and from
+/// coarse radius 8 or 10 a noisy one of the accuracy test's; from 12 on the coarse level no
+/// figure of either changed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) enum Sweep {
     /// Every point of the circle.

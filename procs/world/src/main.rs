@@ -4,9 +4,9 @@
 //! the cell and publishes its ground truth on the truth service (stamped with the time of that
 //! state); every 2 ms it sends the C4G's packet to the controller over UDP and takes the replies
 //! that come back within the cycle. While its physics runs behind the clock a packet waits for
-//! it (`PacketSchedule`), and the cycles passed meanwhile go unsent. It takes gripper commands from the controller, publishes the
-//! cell's events, writes the 250 Hz motion-capture log, and logs each throw's outcome and, at
-//! exit, the C4G's counters. Before a controller answers, the C4G keeps sending synchronisation
+//! it (`PacketSchedule`), and the cycles passed meanwhile go unsent. It takes gripper commands
+//! from the controller, publishes the cell's events, writes the 250 Hz motion-capture log, and
+//! logs each throw's outcome and, at exit, the C4G's counters. Before a controller answers, the C4G keeps sending synchronisation
 //! packets; after a drive-off it restarts its handshake once the arm is at rest. As a person
 //! throwing would, it releases a throw only once the arm has settled back in its ready pose
 //! (`--initial-joints`), up to `READY_WAIT_MAX_S` after the throw's schedule.
