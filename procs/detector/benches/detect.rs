@@ -1,9 +1,8 @@
 //! Speed of the detector on a rendered 512×368 frame (the paper's image size, VIII-A):
 //! first detection over the whole frame (radius 10–14 px), with and without the pyramid,
 //! and the 38×38 tracking window with and without sub-pixel refinement, each on every
-//! evaluation path the processor has (fused AVX-512, AVX-512, fused AVX2, AVX2, portable);
-//! and the whole frame over radius 8–40 px with one pyramid level and with two, on the fused
-//! paths.
+//! evaluation path the processor has (AVX-512, AVX2, portable); and the whole frame over
+//! radius 8–40 px with one pyramid level and with two, on the vector paths.
 //!
 //! Times are the CPU time of the benchmarking thread, not wall time: on a machine shared
 //! with other work, wall time counts the time the thread waits for a core, CPU time only the
@@ -104,9 +103,7 @@ fn frame() -> (Vec<u8>, Ball) {
 
 fn paths() -> Vec<(&'static str, Evaluation)> {
     [
-        ("avx512_fma", Evaluation::Avx512Fma),
         ("avx512", Evaluation::Avx512),
-        ("avx2_fma", Evaluation::Avx2Fma),
         ("avx2", Evaluation::Avx2),
         ("portable", Evaluation::Portable),
     ]
@@ -156,8 +153,8 @@ fn full_frame_wide(c: &mut Criterion<ThreadCpuTime>) {
     let (pixels, ball) = frame();
     let image = GreyImage::new(&pixels, W, H, W).expect("frame matches its size");
     let mut group = c.benchmark_group("full_frame_512x368_r8-40");
-    let fused = [Evaluation::Avx512Fma, Evaluation::Avx2Fma];
-    for evaluation in fused.into_iter().filter(|e| e.is_available()) {
+    let vector = [Evaluation::Avx512, Evaluation::Avx2];
+    for evaluation in vector.into_iter().filter(|e| e.is_available()) {
         for (levels, label) in [(2, "two_levels"), (1, "one_level")] {
             let config = DetectorConfig {
                 radius_min_px: 8,

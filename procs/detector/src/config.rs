@@ -201,12 +201,16 @@ impl Default for SubpixelConfig {
     }
 }
 
+/// Largest radius a detector searches, in pixels: the response sweep's fixed-point sums
+/// (`affinity`) hold a kernel of up to 1022 points, and the circle of radius 160 has about 900.
+pub const MAX_RADIUS_PX: usize = 160;
+
 /// Why a [`DetectorConfig`] is refused.
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum ConfigError {
-    /// The radii must satisfy 0 < r⁻ ≤ r⁺ ≤ track maximum.
+    /// The radii must satisfy 0 < r⁻ ≤ r⁺ ≤ track maximum ≤ [`MAX_RADIUS_PX`].
     #[error(
-        "radius range {min}..={max} px with tracking up to {track_max} px: need 0 < min ≤ max ≤ track max"
+        "radius range {min}..={max} px with tracking up to {track_max} px: need 0 < min ≤ max ≤ track max ≤ {MAX_RADIUS_PX}"
     )]
     RadiusRange {
         /// r⁻ given.
@@ -279,6 +283,7 @@ impl DetectorConfig {
         if self.radius_min_px == 0
             || self.radius_min_px > self.radius_max_px
             || self.radius_max_px > self.track_radius_max_px
+            || self.track_radius_max_px > MAX_RADIUS_PX
         {
             return Err(ConfigError::RadiusRange {
                 min: self.radius_min_px,

@@ -1,5 +1,7 @@
 //! Sparse circular kernels K_r of radial unit vectors on a Bresenham circle (eq. 4).
 
+use crate::affinity::WEIGHT_ONE;
+
 /// Smallest radius whose circle a [`Sweep::Sparse`] response sweep visits at every other
 /// point.
 pub(crate) const SPARSE_SWEEP_MIN_RADIUS_PX: usize = 12;
@@ -28,13 +30,12 @@ pub(crate) enum Sweep {
 }
 
 /// The points a response sweep visits, with the double-angle form (cos 2φ, sin 2φ) of each
-/// one's radial direction φ.
+/// one's radial direction φ in the sweep's fixed point ([`CircleKernel::w2`]).
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct SweepPoints<'a> {
     pub dx: &'a [i32],
     pub dy: &'a [i32],
-    pub w2x: &'a [f32],
-    pub w2y: &'a [f32],
+    pub w2: &'a [[i16; 2]],
 }
 
 /// The sparse kernel K_r of eq. 4 for one radius: the points P of the digital circle Ψ_r
@@ -54,10 +55,11 @@ pub(crate) struct CircleKernel {
     pub wx: Vec<f32>,
     /// y components of the radial unit vectors.
     pub wy: Vec<f32>,
-    /// cos 2φ of each radial direction φ: the double-angle form the response sweep uses.
-    pub w2x: Vec<f32>,
-    /// sin 2φ of each radial direction φ.
-    pub w2y: Vec<f32>,
+    /// (cos 2φ, sin 2φ) of each radial direction φ, the double-angle form the response sweep
+    /// uses, in its fixed point: rounded to multiples of 1/[`WEIGHT_ONE`], half away from
+    /// zero, so a quarter turn (which negates both) maps each point's pair onto the exact
+    /// negative of another's.
+    pub w2: Vec<[i16; 2]>,
     /// The points of a [`Sweep::Sparse`] sweep, from [`SPARSE_SWEEP_MIN_RADIUS_PX`] on.
     sparse: Option<SparsePoints>,
 }
@@ -67,8 +69,7 @@ pub(crate) struct CircleKernel {
 struct SparsePoints {
     dx: Vec<i32>,
     dy: Vec<i32>,
-    w2x: Vec<f32>,
-    w2y: Vec<f32>,
+    w2: Vec<[i16; 2]>,
 }
 
 impl CircleKernel {
@@ -85,8 +86,7 @@ impl CircleKernel {
             dy: Vec::with_capacity(points.len()),
             wx: Vec::with_capacity(points.len()),
             wy: Vec::with_capacity(points.len()),
-            w2x: Vec::with_capacity(points.len()),
-            w2y: Vec::with_capacity(points.len()),
+            w2: Vec::with_capacity(points.len()),
             sparse: None,
         };
         for (x, y) in points {
@@ -96,8 +96,11 @@ impl CircleKernel {
             kernel.wx.push((f64::from(x) / norm) as f32);
             kernel.wy.push((f64::from(y) / norm) as f32);
             let (x, y) = (f64::from(x), f64::from(y));
-            kernel.w2x.push(((x * x - y * y) / (norm * norm)) as f32);
-            kernel.w2y.push((2.0 * x * y / (norm * norm)) as f32);
+            let fixed = |v: f64| (v * WEIGHT_ONE).round() as i16;
+            kernel.w2.push([
+                fixed((x * x - y * y) / (norm * norm)),
+                fixed(2.0 * x * y / (norm * norm)),
+            ]);
         }
         if radius >= SPARSE_SWEEP_MIN_RADIUS_PX {
             // Sorted by angle, a quarter turn moves point k to k + p: the same indices in each
@@ -107,8 +110,7 @@ impl CircleKernel {
             for k in (0..kernel.len()).filter(|k| (k % quarter).is_multiple_of(2)) {
                 sparse.dx.push(kernel.dx[k]);
                 sparse.dy.push(kernel.dy[k]);
-                sparse.w2x.push(kernel.w2x[k]);
-                sparse.w2y.push(kernel.w2y[k]);
+                sparse.w2.push(kernel.w2[k]);
             }
             kernel.sparse = Some(sparse);
         }
@@ -121,14 +123,12 @@ impl CircleKernel {
             (Sweep::Sparse, Some(sparse)) => SweepPoints {
                 dx: &sparse.dx,
                 dy: &sparse.dy,
-                w2x: &sparse.w2x,
-                w2y: &sparse.w2y,
+                w2: &sparse.w2,
             },
             _ => SweepPoints {
                 dx: &self.dx,
                 dy: &self.dy,
-                w2x: &self.w2x,
-                w2y: &self.w2y,
+                w2: &self.w2,
             },
         }
     }
@@ -194,9 +194,12 @@ mod tests {
                 assert!(f64::from(sut.wx[k]) * f64::from(x) >= 0.0);
                 assert!(f64::from(sut.wy[k]) * f64::from(y) >= 0.0);
                 // The double angle of that direction: (cos 2φ, sin 2φ).
+                // The double angle of that direction, (cos 2φ, sin 2φ), to the nearest step of
+                // the fixed point.
                 let (c, s) = (f64::from(sut.wx[k]), f64::from(sut.wy[k]));
-                assert!((f64::from(sut.w2x[k]) - (c * c - s * s)).abs() < 1e-6);
-                assert!((f64::from(sut.w2y[k]) - 2.0 * c * s).abs() < 1e-6);
+                let [w2x, w2y] = sut.w2[k].map(|v| f64::from(v) / WEIGHT_ONE);
+                assert!((w2x - (c * c - s * s)).abs() <= 0.5 / WEIGHT_ONE + 1e-6);
+                assert!((w2y - 2.0 * c * s).abs() <= 0.5 / WEIGHT_ONE + 1e-6);
             }
             // A closed 8-connected curve: consecutive points (by angle) are neighbours.
             for k in 0..sut.len() {
@@ -206,10 +209,13 @@ mod tests {
                     .max((sut.dy[n] - sut.dy[k]).abs());
                 assert_eq!(step, 1, "gap in the circle of r = {r}");
             }
-            // 90° rotation maps the circle onto itself.
+            // 90° rotation maps the circle onto itself, and negates the double angle exactly.
             for k in 0..sut.len() {
                 let (x, y) = (-sut.dy[k], sut.dx[k]);
-                assert!((0..sut.len()).any(|m| sut.dx[m] == x && sut.dy[m] == y));
+                let m = (0..sut.len())
+                    .find(|&m| sut.dx[m] == x && sut.dy[m] == y)
+                    .expect("the turned point is on the circle");
+                assert_eq!(sut.w2[m], sut.w2[k].map(|v| -v), "r = {r}");
             }
         }
     }
@@ -220,7 +226,7 @@ mod tests {
             let sut = CircleKernel::new(r);
             let every = sut.sweep_points(Sweep::Every);
             assert_eq!(every.dx, &sut.dx[..]);
-            assert_eq!(every.w2y, &sut.w2y[..]);
+            assert_eq!(every.w2, &sut.w2[..]);
             let sparse = sut.sweep_points(Sweep::Sparse);
             // Every other point of each quarter of p points, its first included.
             let expected = if r < SPARSE_SWEEP_MIN_RADIUS_PX {
@@ -229,14 +235,14 @@ mod tests {
                 (sut.len() / 4).div_ceil(2) * 4
             };
             assert_eq!(sparse.dx.len(), expected, "r = {r}");
-            assert_eq!(sparse.w2y.len(), expected, "r = {r}");
+            assert_eq!(sparse.w2.len(), expected, "r = {r}");
             for k in 0..sparse.dx.len() {
                 let (x, y) = (sparse.dx[k], sparse.dy[k]);
                 // A point of the circle, with the double angle of its radial direction.
                 let m = (0..sut.len())
                     .find(|&m| sut.dx[m] == x && sut.dy[m] == y)
                     .expect("a point of the circle");
-                assert_eq!((sparse.w2x[k], sparse.w2y[k]), (sut.w2x[m], sut.w2y[m]));
+                assert_eq!(sparse.w2[k], sut.w2[m]);
                 // A quarter turn maps the swept points onto themselves.
                 let (rx, ry) = (-y, x);
                 assert!(

@@ -13,7 +13,7 @@
 //! as cheap as eq. 5. The paper's A_r (eq. 1) is then evaluated at each local maximum and
 //! thresholded by α_min, as in eq. 3.
 
-use crate::affinity::{Evaluation, PlacedKernel, response_row};
+use crate::affinity::{Evaluation, PlacedKernel, field_fixed, response_row};
 use crate::image::GreyImage;
 use crate::kernel::{CircleKernel, Sweep};
 use crate::sobel::{Region, contrast_normalised_sobel};
@@ -44,9 +44,8 @@ pub(crate) struct Searcher {
     kernels: Vec<CircleKernel>,
     cx: Vec<f32>,
     cy: Vec<f32>,
-    /// The double-angle field of C: C_X² − C_Y² and 2·C_X·C_Y.
-    da: Vec<f32>,
-    db: Vec<f32>,
+    /// The double-angle field of C, (C_X² − C_Y², 2·C_X·C_Y), in the sweep's fixed point.
+    field: Vec<[i16; 2]>,
     /// Best response S_r of each centre over the radii.
     best: Vec<f32>,
     /// Radius of the best affinity, as u32 so the merge vectorises with `best`.
@@ -69,8 +68,7 @@ impl Searcher {
             kernels,
             cx: vec![0.0; area],
             cy: vec![0.0; area],
-            da: vec![0.0; area],
-            db: vec![0.0; area],
+            field: vec![[0; 2]; area],
             best: vec![0.0; area],
             best_radius: vec![0; area],
             row: vec![0.0; max_width],
@@ -108,14 +106,12 @@ impl Searcher {
         let wide = evaluation != Evaluation::Portable;
         contrast_normalised_sobel(image, region, &mut self.cx, &mut self.cy, wide);
         let area = region.width * region.height;
-        for (((a, b), &x), &y) in self.da[..area]
+        for ((u, &x), &y) in self.field[..area]
             .iter_mut()
-            .zip(&mut self.db[..area])
             .zip(&self.cx[..area])
             .zip(&self.cy[..area])
         {
-            *a = x * x - y * y;
-            *b = 2.0 * x * y;
+            *u = field_fixed(x * x - y * y, 2.0 * x * y);
         }
         // Centres of the smallest radius span the widest box.
         let (bx0, by0) = (region.x0 + r_lo, region.y0 + r_lo);
@@ -138,8 +134,7 @@ impl Searcher {
             );
             let placed = PlacedKernel {
                 offsets: &self.offsets,
-                wx: points.w2x,
-                wy: points.w2y,
+                weights: points.w2,
                 min_offset: self.offsets.iter().copied().min().unwrap_or(0),
                 max_offset: self.offsets.iter().copied().max().unwrap_or(0),
             };
@@ -147,7 +142,7 @@ impl Searcher {
             let row = &mut self.row[..n];
             for y in region.y0 + r..region.y0 + region.height - r {
                 let base = (y - region.y0) * rw + r;
-                response_row(evaluation, &self.da, &self.db, base, &placed, row);
+                response_row(evaluation, &self.field, base, &placed, row);
                 let start = (y - by0) * bw + (region.x0 + r - bx0);
                 let best = &mut self.best[start..start + n];
                 let best_radius = &mut self.best_radius[start..start + n];

@@ -26,7 +26,9 @@ pub struct Region {
 /// over `region` of `image`, writing `C_X` to `cx` and `C_Y` to `cy` row by row with a row
 /// pitch of `region.width`. |C| is the purity of the gradient, not its strength: a clean step
 /// edge gives |C| = 1 whatever its contrast. Pixels on the border of the image, where the
-/// 3×3 filters do not fit, get C = 0. The sums are exact in integers and the scaling is
+/// 3×3 filters do not fit, get C = 0. |C|² < 2 everywhere: by Cauchy–Schwarz with B's
+/// weights, (Sₓ∗I)² ≤ 8·16·Var_B = (16·B∗I² − (B∗I)²)/2, the same for S_y, so
+/// |C|² ≤ 2·(16·B∗I² − (B∗I)²)/(16·B∗I² − (B∗I)² + ε²). The sums are exact in integers and the scaling is
 /// correctly rounded `f32`, so every instruction set gives bit-identical results; with
 /// `wide` the loop is compiled for AVX2, which must be present.
 pub(crate) fn contrast_normalised_sobel(
@@ -197,6 +199,43 @@ mod tests {
                 assert_eq!(sy[j * 9 + i], cy[(j + 3) * w + i + 4]);
             }
         }
+    }
+
+    /// The bound the response sweep's fixed point rests on (`affinity`), over random patches
+    /// and over every two-level one.
+    #[test]
+    fn purity_stays_below_root_two() {
+        let (w, h) = (3, 3);
+        let region = Region {
+            x0: 0,
+            y0: 0,
+            width: w,
+            height: h,
+        };
+        let mut s = 0x2545_f491_u32;
+        let mut next = || {
+            s ^= s << 13;
+            s ^= s >> 17;
+            s ^= s << 5;
+            s
+        };
+        let mut largest = 0.0f32;
+        for k in 0..200_000 {
+            let pixels: Vec<u8> = if k < 512 {
+                (0..9)
+                    .map(|i| if k >> i & 1 == 1 { 255 } else { 0 })
+                    .collect()
+            } else {
+                (0..9).map(|_| next() as u8).collect()
+            };
+            let image = GreyImage::new(&pixels, w, h, w).unwrap();
+            let (mut cx, mut cy) = (vec![0.0; 9], vec![0.0; 9]);
+            contrast_normalised_sobel(&image, region, &mut cx, &mut cy, false);
+            largest = largest.max(cx[4] * cx[4] + cy[4] * cy[4]);
+        }
+        assert!(largest < 2.0, "|C|² reached {largest}");
+        // The two-level patches reach about 0.98: the strongest purities were seen.
+        assert!(largest > 0.95, "|C|² at most {largest}");
     }
 
     #[test]

@@ -244,33 +244,11 @@ fn all_evaluation_paths_give_identical_circles_and_pyramid_agrees_with_full_sear
         let pixels = render(&mut rng, W, H, &background, &[ball], &conditions);
         let image = GreyImage::new(&pixels, W, H, W).unwrap();
         let a = portable.detect_full_frame(&image).unwrap().to_vec();
-        // AVX2 and AVX-512 give bit-identical circles; the fused paths the same circles, with
-        // scores equal to rounding (its differences lie far below the gaps between
-        // neighbouring peaks), and bit-identical ones to each other.
-        for unfused in [Evaluation::Avx2, Evaluation::Avx512] {
-            if fastest.set_evaluation(unfused).is_ok() {
+        // Every path gives bit-identical circles.
+        for evaluation in [Evaluation::Avx2, Evaluation::Avx512] {
+            if fastest.set_evaluation(evaluation).is_ok() {
                 assert_eq!(a, fastest.detect_full_frame(&image).unwrap(), "frame {k}");
             }
-        }
-        let mut fused_before: Option<Vec<_>> = None;
-        for fused in [Evaluation::Avx2Fma, Evaluation::Avx512Fma] {
-            if fastest.set_evaluation(fused).is_err() {
-                continue;
-            }
-            let b = fastest.detect_full_frame(&image).unwrap().to_vec();
-            assert_eq!(a.len(), b.len());
-            for (p, f) in a.iter().zip(&b) {
-                assert_eq!(
-                    (p.x_px, p.y_px, p.radius_px, p.fit_residual_px),
-                    (f.x_px, f.y_px, f.radius_px, f.fit_residual_px),
-                    "frame {k}"
-                );
-                assert!((p.score - f.score).abs() < 1e-5);
-            }
-            if let Some(before) = &fused_before {
-                assert_eq!(*before, b, "{fused:?}, frame {k}");
-            }
-            fused_before = Some(b);
         }
         let c = no_pyramid.detect_full_frame(&image).unwrap();
         assert!(!a.is_empty() && !c.is_empty());
