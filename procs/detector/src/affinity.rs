@@ -320,18 +320,34 @@ mod tests {
     use super::*;
     use crate::kernel::CircleKernel;
 
-    fn placed(kernel: &CircleKernel, stride: usize) -> (Vec<isize>, isize, isize) {
-        let offsets: Vec<isize> = kernel
+    /// The linear offsets of `kernel`'s points for a row pitch of `stride`.
+    fn offsets(kernel: &CircleKernel, stride: usize) -> Vec<isize> {
+        kernel
             .dx
             .iter()
             .zip(&kernel.dy)
             .map(|(&dx, &dy)| dy as isize * stride as isize + dx as isize)
-            .collect();
-        let (lo, hi) = (
-            *offsets.iter().min().unwrap(),
-            *offsets.iter().max().unwrap(),
-        );
-        (offsets, lo, hi)
+            .collect()
+    }
+
+    /// `kernel` placed with `offsets` (from [`offsets`]).
+    fn placed<'a>(kernel: &'a CircleKernel, offsets: &'a [isize]) -> PlacedKernel<'a> {
+        PlacedKernel {
+            offsets,
+            weights: &kernel.w2,
+            min_offset: *offsets.iter().min().unwrap(),
+            max_offset: *offsets.iter().max().unwrap(),
+        }
+    }
+
+    /// A xorshift sequence from `state`.
+    fn xorshift(mut state: u32) -> impl FnMut() -> u32 {
+        move || {
+            state ^= state << 13;
+            state ^= state >> 17;
+            state ^= state << 5;
+            state
+        }
     }
 
     const ALL: [Evaluation; 3] = [Evaluation::Portable, Evaluation::Avx2, Evaluation::Avx512];
@@ -365,13 +381,8 @@ mod tests {
         let tangential = field(&|dx, dy| (-dy, dx));
         for r in [3usize, 7, 12] {
             let k = CircleKernel::new(r);
-            let (offsets, lo, hi) = placed(&k, w);
-            let kernel = PlacedKernel {
-                offsets: &offsets,
-                weights: &k.w2,
-                min_offset: lo,
-                max_offset: hi,
-            };
+            let offsets = offsets(&k, w);
+            let kernel = placed(&k, &offsets);
             let mut out = [0.0f32; 1];
             for evaluation in ALL.into_iter().filter(|e| e.is_available()) {
                 // The fixed point rounds field and weights to 1/1024 each.
@@ -396,13 +407,8 @@ mod tests {
     #[test]
     fn fixed_point_responses_match_the_exact_sums_to_the_rounding() {
         let (w, h) = (120usize, 110usize);
-        let mut s = 0x9e37_79b9_u32;
-        let mut next = || {
-            s ^= s << 13;
-            s ^= s >> 17;
-            s ^= s << 5;
-            (s as f64 / u32::MAX as f64) * 2.0 - 1.0
-        };
+        let mut bits = xorshift(0x9e37_79b9);
+        let mut next = || (bits() as f64 / u32::MAX as f64) * 2.0 - 1.0;
         // |(a, b)| up to |C|² < 2.
         let exact: Vec<(f64, f64)> = (0..w * h)
             .map(|_| {
@@ -417,13 +423,8 @@ mod tests {
             .collect();
         for r in [4usize, 16, 40, 54] {
             let k = CircleKernel::new(r);
-            let (offsets, lo, hi) = placed(&k, w);
-            let kernel = PlacedKernel {
-                offsets: &offsets,
-                weights: &k.w2,
-                min_offset: lo,
-                max_offset: hi,
-            };
+            let offsets = offsets(&k, w);
+            let kernel = placed(&k, &offsets);
             let base = r * w + r;
             let len = w - 2 * r;
             let mut out = vec![0.0f32; len];
@@ -451,13 +452,8 @@ mod tests {
     #[test]
     fn every_path_is_bit_identical_to_the_portable_one() {
         let (w, h) = (197usize, 40usize);
-        let mut s = 0x1234_5678_u32;
-        let mut next = || {
-            s ^= s << 13;
-            s ^= s >> 17;
-            s ^= s << 5;
-            ((s >> 16) as i32 - 32768).clamp(-2048, 2048) as i16
-        };
+        let mut bits = xorshift(0x1234_5678);
+        let mut next = || ((bits() >> 16) as i32 - 32768).clamp(-2048, 2048) as i16;
         let field: Vec<[i16; 2]> = (0..w * h).map(|_| [next(), next()]).collect();
         let run = |evaluation: Evaluation, base: usize, kernel: &PlacedKernel<'_>, len: usize| {
             evaluation.is_available().then(|| {
@@ -468,13 +464,8 @@ mod tests {
         };
         for r in [2usize, 5, 9, 14] {
             let k = CircleKernel::new(r);
-            let (offsets, lo, hi) = placed(&k, w);
-            let kernel = PlacedKernel {
-                offsets: &offsets,
-                weights: &k.w2,
-                min_offset: lo,
-                max_offset: hi,
-            };
+            let offsets = offsets(&k, w);
+            let kernel = placed(&k, &offsets);
             // Row lengths that exercise the 64-, 32-, 16- and 8-wide, overlapping, masked and
             // scalar parts.
             for len in [
