@@ -213,23 +213,25 @@ mod avx2 {
             };
             let load = |s: usize| _mm256_loadu_si256(p.add(s).cast());
             // Four registers of 8 centres at a time (eq. 6, with the partial sums z_i
-            // spread over lanes): R += u·w.
-            while i + 32 <= n {
+            // spread over lanes): R += u·w. The last pass is moved back to end at the row's
+            // end, recomputing some centres to identical values: a pass per register for the
+            // rest cost as much per centre as the four together.
+            while i < n && n >= 32 {
+                let at = i.min(n - 32);
                 let mut acc = [_mm256_setzero_si256(); 4];
                 for (&off, &w) in points() {
-                    let s = ((base + i) as isize + off) as usize;
+                    let s = ((base + at) as isize + off) as usize;
                     let b = _mm256_set1_epi32(weight_lane(w));
                     for (j, a) in acc.iter_mut().enumerate() {
                         *a = _mm256_add_epi32(*a, _mm256_madd_epi16(load(s + 8 * j), b));
                     }
                 }
                 for (j, a) in acc.iter().enumerate() {
-                    store(i + 8 * j, *a);
+                    store(at + 8 * j, *a);
                 }
-                i += 32;
+                i = at + 32;
             }
-            // The rest in registers of 8; a last partial register is moved back to overlap
-            // the previous one, recomputing some centres to identical values.
+            // Rows shorter than that in registers of 8, the last one moved back likewise.
             while i < n && n >= 8 {
                 let at = i.min(n - 8);
                 let mut a = _mm256_setzero_si256();
@@ -281,11 +283,13 @@ mod avx512 {
         unsafe {
             let k = _mm512_set1_ps(scale);
             let response = |acc: __m512i| _mm512_mul_ps(_mm512_cvtepi32_ps(acc), k);
-            // Four registers of 16 centres at a time.
-            while i + 64 <= n {
+            // Four registers of 16 centres at a time, the last pass moved back to end at the
+            // row's end as in the AVX2 path.
+            while i < n && n >= 64 {
+                let at = i.min(n - 64);
                 let mut acc = [_mm512_setzero_si512(); 4];
                 for (&off, &w) in points() {
-                    let s = ((base + i) as isize + off) as usize;
+                    let s = ((base + at) as isize + off) as usize;
                     let b = _mm512_set1_epi32(weight_lane(w));
                     for (j, a) in acc.iter_mut().enumerate() {
                         let u = _mm512_loadu_si512(p.add(s + 16 * j).cast());
@@ -293,11 +297,12 @@ mod avx512 {
                     }
                 }
                 for (j, a) in acc.iter().enumerate() {
-                    _mm512_storeu_ps(o.add(i + 16 * j), response(*a));
+                    _mm512_storeu_ps(o.add(at + 16 * j), response(*a));
                 }
-                i += 64;
+                i = at + 64;
             }
-            // The rest in registers of 16, the last one masked to the centres left.
+            // Rows shorter than that in registers of 16, the last one masked to the centres
+            // left.
             while i < n {
                 let lanes = (n - i).min(16);
                 let mask: __mmask16 = if lanes == 16 { !0 } else { (1 << lanes) - 1 };
