@@ -283,11 +283,8 @@ mod avx512 {
         unsafe {
             let k = _mm512_set1_ps(scale);
             let response = |acc: __m512i| _mm512_mul_ps(_mm512_cvtepi32_ps(acc), k);
-            // Four registers of 16 centres at a time, the last pass moved back to end at the
-            // row's end as in the AVX2 path.
-            while i < n && n >= 64 {
-                let at = i.min(n - 64);
-                let mut acc = [_mm512_setzero_si512(); 4];
+            // R registers of 16 centres at a time from centre `at`.
+            let pass = |at: usize, acc: &mut [__m512i]| {
                 for (&off, &w) in points() {
                     let s = ((base + at) as isize + off) as usize;
                     let b = _mm512_set1_epi32(weight_lane(w));
@@ -299,6 +296,18 @@ mod avx512 {
                 for (j, a) in acc.iter().enumerate() {
                     _mm512_storeu_ps(o.add(at + 16 * j), response(*a));
                 }
+            };
+            // Eight registers at a time on a long row, where four left a quarter of the time
+            // to each point's loop and broadcast; four on a shorter one. The last pass is
+            // moved back to end at the row's end, as in the AVX2 path.
+            while i < n && n >= 128 {
+                let at = i.min(n - 128);
+                pass(at, &mut [_mm512_setzero_si512(); 8]);
+                i = at + 128;
+            }
+            while i < n && n >= 64 {
+                let at = i.min(n - 64);
+                pass(at, &mut [_mm512_setzero_si512(); 4]);
                 i = at + 64;
             }
             // Rows shorter than that in registers of 16, the last one masked to the centres
