@@ -390,6 +390,19 @@ mod tests {
             bad.validate(),
             Err(ConfigError::RadiusRange { .. })
         ));
+        // Past the largest kernel the fixed-point sums hold, with a message that names it.
+        let bad = DetectorConfig {
+            track_radius_max_px: MAX_RADIUS_PX + 1,
+            ..DetectorConfig::default()
+        };
+        let error = bad.validate().unwrap_err();
+        assert!(matches!(error, ConfigError::RadiusRange { .. }));
+        assert!(error.to_string().contains("≤ 160"), "{error}");
+        let largest = DetectorConfig {
+            track_radius_max_px: MAX_RADIUS_PX,
+            ..DetectorConfig::default()
+        };
+        assert_eq!(largest.validate(), Ok(()));
         let bad = DetectorConfig {
             radius_min_px: 5,
             ..DetectorConfig::default()
