@@ -88,7 +88,47 @@ impl Searcher {
     /// radius r are those of Ξ_r of the region (eq. 3): at least r pixels inside it, so the
     /// circle lies in the region. `sweep` picks the points S_r visits (see [`Sweep`]).
     /// `region` must lie inside the image, `r_hi` must not exceed [`Self::radius_max`].
+    ///
+    /// With a vector `evaluation` the whole search is compiled for AVX2, which must be present:
+    /// for baseline x86-64 the field's conversion and the merge of each row into the best
+    /// response took about a fifth of a whole-frame search.
     pub fn search(
+        &mut self,
+        evaluation: Evaluation,
+        image: &GreyImage<'_>,
+        region: Region,
+        radii: (usize, usize),
+        sweep: Sweep,
+        thresholds: Thresholds,
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        if evaluation != Evaluation::Portable {
+            assert!(std::arch::is_x86_feature_detected!("avx2"));
+            // SAFETY: AVX2 is present (checked above).
+            return unsafe {
+                self.search_avx2(evaluation, image, region, radii, sweep, thresholds)
+            };
+        }
+        self.search_body(evaluation, image, region, radii, sweep, thresholds);
+    }
+
+    /// [`Self::search`] compiled for AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn search_avx2(
+        &mut self,
+        evaluation: Evaluation,
+        image: &GreyImage<'_>,
+        region: Region,
+        radii: (usize, usize),
+        sweep: Sweep,
+        thresholds: Thresholds,
+    ) {
+        self.search_body(evaluation, image, region, radii, sweep, thresholds);
+    }
+
+    #[inline(always)]
+    fn search_body(
         &mut self,
         evaluation: Evaluation,
         image: &GreyImage<'_>,
@@ -106,12 +146,13 @@ impl Searcher {
         let wide = evaluation != Evaluation::Portable;
         contrast_normalised_sobel(image, region, &mut self.cx, &mut self.cy, wide);
         let area = region.width * region.height;
-        double_angle_field(
-            &self.cx[..area],
-            &self.cy[..area],
-            &mut self.field[..area],
-            wide,
-        );
+        for ((u, &x), &y) in self.field[..area]
+            .iter_mut()
+            .zip(&self.cx[..area])
+            .zip(&self.cy[..area])
+        {
+            *u = field_fixed(x * x - y * y, 2.0 * x * y);
+        }
         // Centres of the smallest radius span the widest box.
         let (bx0, by0) = (region.x0 + r_lo, region.y0 + r_lo);
         let (bw, bh) = (region.width - 2 * r_lo, region.height - 2 * r_lo);
@@ -145,7 +186,13 @@ impl Searcher {
                 let start = (y - by0) * bw + (region.x0 + r - bx0);
                 let best = &mut self.best[start..start + n];
                 let best_radius = &mut self.best_radius[start..start + n];
-                merge_best(best, best_radius, row, r as u32, wide);
+                let r32 = r as u32;
+                // Branch-free: a mask selects the radius, so the merge runs as vector code.
+                for ((b, br), &a) in best.iter_mut().zip(best_radius.iter_mut()).zip(row.iter()) {
+                    let mask = u32::from(a > *b).wrapping_neg();
+                    *br = (r32 & mask) | (*br & !mask);
+                    *b = if a > *b { a } else { *b };
+                }
             }
         }
         self.collect_peaks(region, r_lo, thresholds);
@@ -221,58 +268,6 @@ impl Searcher {
                 .then(a.x.cmp(&b.x))
         });
     }
-}
-
-/// The double-angle field of C in the sweep's fixed point. With `wide` the loop is compiled
-/// for AVX2, which must be present: for baseline x86-64 it took a fifth of a whole-frame
-/// search with the merge below.
-fn double_angle_field(cx: &[f32], cy: &[f32], field: &mut [[i16; 2]], wide: bool) {
-    #[inline(always)]
-    fn body(cx: &[f32], cy: &[f32], field: &mut [[i16; 2]]) {
-        for ((u, &x), &y) in field.iter_mut().zip(cx).zip(cy) {
-            *u = field_fixed(x * x - y * y, 2.0 * x * y);
-        }
-    }
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    unsafe fn wide_body(cx: &[f32], cy: &[f32], field: &mut [[i16; 2]]) {
-        body(cx, cy, field);
-    }
-    #[cfg(target_arch = "x86_64")]
-    if wide {
-        assert!(std::arch::is_x86_feature_detected!("avx2"));
-        // SAFETY: AVX2 is present (checked above).
-        return unsafe { wide_body(cx, cy, field) };
-    }
-    let _ = wide;
-    body(cx, cy, field);
-}
-
-/// Keeps in `best` the larger of it and `row`, and in `best_radius` the radius `r` where
-/// `row` is larger. With `wide` compiled for AVX2, which must be present.
-fn merge_best(best: &mut [f32], best_radius: &mut [u32], row: &[f32], r: u32, wide: bool) {
-    // Branch-free: a mask selects the radius, so the merge runs as vector code.
-    #[inline(always)]
-    fn body(best: &mut [f32], best_radius: &mut [u32], row: &[f32], r: u32) {
-        for ((b, br), &a) in best.iter_mut().zip(best_radius.iter_mut()).zip(row) {
-            let mask = u32::from(a > *b).wrapping_neg();
-            *br = (r & mask) | (*br & !mask);
-            *b = if a > *b { a } else { *b };
-        }
-    }
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    unsafe fn wide_body(best: &mut [f32], best_radius: &mut [u32], row: &[f32], r: u32) {
-        body(best, best_radius, row, r);
-    }
-    #[cfg(target_arch = "x86_64")]
-    if wide {
-        assert!(std::arch::is_x86_feature_detected!("avx2"));
-        // SAFETY: AVX2 is present (checked above).
-        return unsafe { wide_body(best, best_radius, row, r) };
-    }
-    let _ = wide;
-    body(best, best_radius, row, r);
 }
 
 /// Appends to `out` (up to `max` entries) the peaks of `sorted` (best first) that lie farther
