@@ -1,6 +1,7 @@
 //! One full 512×368 frame of the simulated camera: a ball 5.5 m out, moving at throwing speed,
 //! seen by a still camera (background reused from the previous frame) and by a moving one
-//! (background ray cast and blurred anew every frame).
+//! (background ray cast and blurred anew every frame); and a ball 0.8 m out (about 82 px in
+//! radius), as in the last moments before a catch, whose render the pixel budget bounds.
 //!
 //! Times are the CPU time of the benchmarking thread (CLOCK_THREAD_CPUTIME_ID), so that other
 //! load on a shared machine does not count: the figure is the cost on one core.
@@ -12,8 +13,9 @@ use grabber::render::{BallTruth, FrameRequest, Renderer, Scene, SceneSample};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use shared_types::camera::CameraIntrinsics;
 
-/// Truth every 0.25 ms over one exposure; the camera turns at `camera_radps` about its y axis.
-fn samples(camera_radps: f64) -> Vec<SceneSample> {
+/// Truth every 0.25 ms over one exposure, the ball `ball_distance_m` ahead at the start; the
+/// camera turns at `camera_radps` about its y axis.
+fn samples(camera_radps: f64, ball_distance_m: f64) -> Vec<SceneSample> {
     // Camera at 1.2 m looking along world +x (optical axis x, image x = −y, image y = −z).
     let looking_along_x = UnitQuaternion::from_matrix(&nalgebra::Matrix3::new(
         0.0, 0.0, 1.0, //
@@ -27,7 +29,11 @@ fn samples(camera_radps: f64) -> Vec<SceneSample> {
             SceneSample {
                 stamp_nanos: (t * 1e9).round() as u64,
                 ball: Some(BallTruth {
-                    centre_in_world: Vector3::new(5.5 - 6.0 * t, 0.1 + 0.2 * t, 1.3 + 2.0 * t),
+                    centre_in_world: Vector3::new(
+                        ball_distance_m - 6.0 * t,
+                        0.1 + 0.2 * t,
+                        1.3 + 2.0 * t,
+                    ),
                     velocity_in_world: Vector3::new(-6.0, 0.2, 2.0),
                     radius_m: 0.0425,
                 }),
@@ -65,7 +71,7 @@ fn bench(c: &mut Criterion) {
         exposure_start_nanos: 500_000,
         exposure_end_nanos: 2_500_000,
     };
-    let still = samples(0.0);
+    let still = samples(0.0, 5.5);
     c.bench_function("render_512x368_still_camera", |b| {
         b.iter_custom(|iterations| {
             let begin = thread_cpu_time();
@@ -79,7 +85,7 @@ fn bench(c: &mut Criterion) {
         })
     });
     // 1.5 rad/s: about 4.6 px of background blur over the 2 ms exposure.
-    let moving = samples(1.5);
+    let moving = samples(1.5, 5.5);
     c.bench_function("render_512x368_moving_camera", |b| {
         let mut shifted = moving.clone();
         b.iter_custom(|iterations| {
@@ -93,6 +99,19 @@ fn bench(c: &mut Criterion) {
                 }
                 renderer
                     .render(&frame(sequence), &shifted, width, &mut pixels)
+                    .expect("render");
+            }
+            thread_cpu_time() - begin
+        })
+    });
+    let near = samples(0.0, 0.8);
+    c.bench_function("render_512x368_near_ball", |b| {
+        b.iter_custom(|iterations| {
+            let begin = thread_cpu_time();
+            for _ in 0..iterations {
+                sequence += 1;
+                renderer
+                    .render(&frame(sequence), &near, width, &mut pixels)
                     .expect("render");
             }
             thread_cpu_time() - begin

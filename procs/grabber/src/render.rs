@@ -175,6 +175,9 @@ pub struct Renderer {
     /// Whether the CPU runs AVX2: the hot loops then take their AVX2 build, which gives the same
     /// bits (Rust never fuses a multiply and an add on its own).
     avx2: bool,
+    /// Whether the CPU runs AVX-512 (F, VL, DQ): the ball's loop, long in `f64` square roots
+    /// and divisions, then takes eight pixels an instruction, again to the same bits.
+    avx512: bool,
 }
 
 impl Renderer {
@@ -247,6 +250,7 @@ impl Renderer {
             background_key: None,
             ball_bounds: Bounds::default(),
             avx2: cpu_has_avx2(),
+            avx512: cpu_has_avx512(),
         })
     }
 
@@ -717,16 +721,71 @@ impl Renderer {
             if bounds.is_empty() {
                 continue;
             }
-            view.accumulate(
+            accumulate_ball(
+                &view,
                 &self.camera,
                 bounds,
                 weight,
                 &mut self.coverage,
                 &mut self.radiance,
+                (self.avx2, self.avx512),
             );
             self.ball_bounds = self.ball_bounds.union(&bounds);
         }
     }
+}
+
+/// [`BallView::accumulate`], in its AVX-512 or AVX2 build where the CPU runs it (`builds`).
+#[cfg_attr(not(target_arch = "x86_64"), allow(unused_variables))]
+fn accumulate_ball(
+    view: &BallView,
+    camera: &CameraIntrinsics,
+    bounds: Bounds,
+    weight: f64,
+    coverage: &mut [f32],
+    radiance: &mut [f32],
+    (avx2, avx512): (bool, bool),
+) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if avx512 {
+            // SAFETY: `avx512` is set only where the CPU was found to support these features.
+            unsafe { accumulate_ball_avx512(view, camera, bounds, weight, coverage, radiance) };
+            return;
+        }
+        if avx2 {
+            // SAFETY: `avx2` is set only where the CPU was found to support AVX2.
+            unsafe { accumulate_ball_avx2(view, camera, bounds, weight, coverage, radiance) };
+            return;
+        }
+    }
+    view.accumulate(camera, bounds, weight, coverage, radiance);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn accumulate_ball_avx2(
+    view: &BallView,
+    camera: &CameraIntrinsics,
+    bounds: Bounds,
+    weight: f64,
+    coverage: &mut [f32],
+    radiance: &mut [f32],
+) {
+    view.accumulate(camera, bounds, weight, coverage, radiance);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,avx512f,avx512vl,avx512dq")]
+fn accumulate_ball_avx512(
+    view: &BallView,
+    camera: &CameraIntrinsics,
+    bounds: Bounds,
+    weight: f64,
+    coverage: &mut [f32],
+    radiance: &mut [f32],
+) {
+    view.accumulate(camera, bounds, weight, coverage, radiance);
 }
 
 /// The world direction of the ray through pixel `(x, y)` of `camera` seen from `pose`:
@@ -848,6 +907,20 @@ fn accumulate_shifted_row(
         let x = first + j as isize;
         let (a, b) = (clamped(x), clamped(x + 1));
         out[j] += w00 * row0[a] + w01 * row0[b] + w10 * row1[a] + w11 * row1[b];
+    }
+}
+
+/// Whether the CPU runs AVX-512 F, VL and DQ.
+fn cpu_has_avx512() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx512f")
+            && std::arch::is_x86_feature_detected!("avx512vl")
+            && std::arch::is_x86_feature_detected!("avx512dq")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
     }
 }
 
@@ -980,8 +1053,9 @@ mod tests {
     use super::*;
     use nalgebra::{Translation3, UnitQuaternion, Vector3};
 
-    /// A camera turning and sliding over the exposure, a ball crossing the view.
-    fn moving_samples() -> Vec<SceneSample> {
+    /// A camera looking down 0.2 rad, turning and sliding over the exposure; a ball about
+    /// `ball_distance_m` ahead near the optical axis crossing the view.
+    fn moving_samples(ball_distance_m: f64) -> Vec<SceneSample> {
         let looking_along_x = UnitQuaternion::from_matrix(&nalgebra::Matrix3::new(
             0.0, 0.0, 1.0, //
             -1.0, 0.0, 0.0, //
@@ -995,7 +1069,11 @@ mod tests {
                 SceneSample {
                     stamp_nanos: (t * 1e9).round() as u64,
                     ball: Some(BallTruth {
-                        centre_in_world: Vector3::new(2.5 - 6.0 * t, 0.1, 1.3 + 2.0 * t),
+                        centre_in_world: Vector3::new(
+                            ball_distance_m - 6.0 * t,
+                            0.1 * ball_distance_m,
+                            1.2 - 0.2 * ball_distance_m + 2.0 * t,
+                        ),
                         velocity_in_world: Vector3::new(-6.0, 0.0, 2.0),
                         radius_m: 0.0425,
                     }),
@@ -1012,25 +1090,43 @@ mod tests {
     }
 
     #[test]
-    fn the_avx2_build_renders_the_bytes_of_the_portable_one() {
+    fn the_vector_builds_render_the_bits_of_the_portable_one() {
         let camera = CameraIntrinsics::default();
-        let mut wide = Renderer::new(camera, Scene::default()).unwrap();
-        let mut portable = wide.clone();
-        portable.avx2 = false;
+        let widest = Renderer::new(camera, Scene::default()).unwrap();
+        let builds = [
+            (false, false),
+            (widest.avx2, false),
+            (widest.avx2, widest.avx512),
+        ];
         let request = FrameRequest {
             sequence: 3,
             exposure_start_nanos: 500_000,
             exposure_end_nanos: 2_500_000,
         };
-        let samples = moving_samples();
         let width = camera.width_px as usize;
-        let mut frames = [
-            vec![0u8; camera.frame_bytes()],
-            vec![1u8; camera.frame_bytes()],
-        ];
-        for (renderer, pixels) in [&mut wide, &mut portable].into_iter().zip(&mut frames) {
-            renderer.render(&request, &samples, width, pixels).unwrap();
+        // Far, and near enough that the ball spans a third of the image and leaves it.
+        for ball_distance_m in [0.35, 2.5] {
+            let samples = moving_samples(ball_distance_m);
+            let renders = builds.map(|(avx2, avx512)| {
+                let mut renderer = widest.clone();
+                (renderer.avx2, renderer.avx512) = (avx2, avx512);
+                let mut pixels = vec![0u8; camera.frame_bytes()];
+                renderer
+                    .render(&request, &samples, width, &mut pixels)
+                    .unwrap();
+                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                (pixels, bits(&renderer.coverage), bits(&renderer.radiance))
+            });
+            assert!(
+                renders[0].1.iter().filter(|&&c| c != 0).count() > 1000,
+                "the ball covers too little to test at {ball_distance_m} m"
+            );
+            for (build, render) in builds.iter().zip(&renders).skip(1) {
+                assert!(
+                    *render == renders[0],
+                    "the build {build:?} differs from the portable one at {ball_distance_m} m"
+                );
+            }
         }
-        assert!(frames[0] == frames[1], "the two builds differ");
     }
 }

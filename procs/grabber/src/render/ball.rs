@@ -117,6 +117,10 @@ impl BallView {
     /// exact for straight edges, within 1/(8r) px of the true arc). The shading at the pixel is
     /// Lambert's `ρ·(E_a + E_d·max(0, n·l))` at the ray's hit point, or at the silhouette point
     /// nearest the ray for an edge pixel whose centre misses.
+    ///
+    /// The body is free of branches (each case computed and selected) so that a row
+    /// vectorises; an AVX2 caller inlines it into its own build.
+    #[inline(always)]
     pub fn accumulate(
         &self,
         camera: &CameraIntrinsics,
@@ -128,59 +132,76 @@ impl BallView {
         let c = self.centre_in_camera;
         let r = self.radius_m;
         let c2 = c.norm_squared();
+        let inv_c2 = 1.0 / c2;
         let tangent_length = (c2 - r * r).sqrt();
+        let (inv_r, r2) = (1.0 / r, r * r);
         let width = camera.width_px as usize;
+        let (fx, inv_fx, inv_fy) = (
+            camera.focal_x_px,
+            1.0 / camera.focal_x_px,
+            1.0 / camera.focal_y_px,
+        );
+        let (cx_px, cy_px) = (camera.principal_x_px, camera.principal_y_px);
+        // A centre behind the camera has no image: the edge normal is then taken along x.
         let centre_px = camera.project(&c.into());
+        let has_centre = centre_px.is_some();
+        let (centre_x_px, centre_y_px) = centre_px.map_or((0.0, 0.0), |p| (p.x, p.y));
+        let l = self.towards_light_in_camera;
+        let c_dot_l = c.dot(&l);
+        let (ambient, lit) = (self.ambient_dn, self.lit_dn);
         for y in bounds.y0..bounds.y1 {
-            let ny = (y as f64 - camera.principal_y_px) / camera.focal_y_px;
-            for x in bounds.x0..bounds.x1 {
-                let nx = (x as f64 - camera.principal_x_px) / camera.focal_x_px;
+            let yf = y as f64;
+            let ny = (yf - cy_px) * inv_fy;
+            let ey = yf - centre_y_px;
+            let row = y * width;
+            let cells = coverage[row + bounds.x0..row + bounds.x1]
+                .iter_mut()
+                .zip(&mut radiance[row + bounds.x0..row + bounds.x1]);
+            for (x, (cell_coverage, cell_radiance)) in (bounds.x0 as i32..).zip(cells) {
+                let xf = f64::from(x);
+                let nx = (xf - cx_px) * inv_fx;
                 let n2 = nx * nx + ny * ny + 1.0;
                 let inv_n = 1.0 / n2.sqrt();
-                let d = Vector3::new(nx * inv_n, ny * inv_n, inv_n);
-                let along = c.dot(&d);
-                if along <= 0.0 {
-                    continue;
-                }
-                let h = c.cross(&d).norm();
-                let sin_offset = (h * tangent_length - along * r) / c2;
+                let (dx, dy, dz) = (nx * inv_n, ny * inv_n, inv_n);
+                let along = c.x * dx + c.y * dy + c.z * dz;
+                let (hx, hy, hz) = (
+                    c.y * dz - c.z * dy,
+                    c.z * dx - c.x * dz,
+                    c.x * dy - c.y * dx,
+                );
+                let h = (hx * hx + hy * hy + hz * hz).sqrt();
+                let sin_offset = (h * tangent_length - along * r) * inv_c2;
                 // Image direction away from the ball's centre: the edge normal.
-                let (ux, uy) = match centre_px {
-                    Some(p) => {
-                        let (dx, dy) = (x as f64 - p.x, y as f64 - p.y);
-                        let len = (dx * dx + dy * dy).sqrt();
-                        if len > 1e-9 {
-                            (dx / len, dy / len)
-                        } else {
-                            (1.0, 0.0)
-                        }
-                    }
-                    None => (1.0, 0.0),
-                };
+                let ex = xf - centre_x_px;
+                let e2 = ex * ex + ey * ey;
+                let inv_e = 1.0 / e2.sqrt();
+                let radial = has_centre & (e2 > 1e-18);
+                let ux = if radial { ex * inv_e } else { 1.0 };
+                let uy = if radial { ey * inv_e } else { 0.0 };
                 // Angle swept by the ray per pixel along (ux, uy): |r × δr|/|r|² for
-                // r = (X, Y, 1) and δr = (ux, uy, 0)/f.
+                // r = (X, Y, 1) and δr = (ux, uy, 0)/f; the distance is the angle over it.
                 let s_dot_u = nx * ux + ny * uy;
-                let rate = (n2 - s_dot_u * s_dot_u).max(0.0).sqrt() / (n2 * camera.focal_x_px);
-                let distance_px = sin_offset / rate;
-                if distance_px >= 1.0 {
-                    continue;
-                }
+                let distance_px = sin_offset * n2 * fx / (n2 - s_dot_u * s_dot_u).max(0.0).sqrt();
                 let cover = square_coverage(distance_px, ux.abs(), uy.abs());
-                if cover <= 0.0 {
-                    continue;
-                }
-                // Surface normal at the hit point, or at the silhouette point nearest the ray.
-                let normal = if h < r {
-                    let t_hit = along - (r * r - h * h).sqrt();
-                    (d * t_hit - c) / r
+                let cover = if along > 0.0 && distance_px < 1.0 {
+                    cover
                 } else {
-                    (d * along - c) / h.max(1e-12)
+                    0.0
                 };
-                let lambert = normal.dot(&self.towards_light_in_camera).max(0.0);
-                let shade = self.ambient_dn + (self.lit_dn - self.ambient_dn) * lambert;
-                let i = y * width + x;
-                coverage[i] += (weight * cover) as f32;
-                radiance[i] += (weight * cover * shade) as f32;
+                // Surface normal at the hit point, or at the silhouette point nearest the ray;
+                // only its product with the light is needed.
+                let hit = h < r;
+                let t = if hit {
+                    along - (r2 - h * h).max(0.0).sqrt()
+                } else {
+                    along
+                };
+                let scale = if hit { inv_r } else { 1.0 / h.max(1e-12) };
+                let d_dot_l = dx * l.x + dy * l.y + dz * l.z;
+                let lambert = ((t * d_dot_l - c_dot_l) * scale).max(0.0);
+                let shade = ambient + (lit - ambient) * lambert;
+                *cell_coverage += (weight * cover) as f32;
+                *cell_radiance += (weight * cover * shade) as f32;
             }
         }
     }
@@ -193,22 +214,33 @@ impl BallView {
 ///
 /// The square's extent along the normal is the sum of two uniform variables of widths `a` and
 /// `b`, so the covered area is their (trapezoidal) distribution function at `−distance`.
+#[inline(always)]
 pub(crate) fn square_coverage(distance_px: f64, a: f64, b: f64) -> f64 {
-    let (a, b) = if a >= b { (a, b) } else { (b, a) };
+    let (a, b) = (a.max(b), a.min(b));
     let s = -distance_px + 0.5 * (a + b);
+    // One division: 1/(2ab), and 1/a from it (a ≥ 1/√2 for a unit normal).
+    let b_safe = b.max(1e-9);
+    let q = 1.0 / (2.0 * a * b_safe);
+    let inv_a = 2.0 * b_safe * q;
+    let t = a + b - s;
+    let value = if s < b {
+        s * s * q
+    } else if s <= a {
+        (s - 0.5 * b) * inv_a
+    } else {
+        1.0 - t * t * q
+    };
+    let value = if b < 1e-9 {
+        (s * inv_a).min(1.0)
+    } else {
+        value
+    };
     if s <= 0.0 {
         0.0
     } else if s >= a + b {
         1.0
-    } else if b < 1e-9 {
-        (s / a).min(1.0)
-    } else if s < b {
-        s * s / (2.0 * a * b)
-    } else if s <= a {
-        (s - 0.5 * b) / a
     } else {
-        let t = a + b - s;
-        1.0 - t * t / (2.0 * a * b)
+        value
     }
 }
 
