@@ -71,19 +71,25 @@ fn bench(c: &mut Criterion) {
         exposure_start_nanos: 500_000,
         exposure_end_nanos: 2_500_000,
     };
-    let still = samples(0.0, 5.5);
-    c.bench_function("render_512x368_still_camera", |b| {
-        b.iter_custom(|iterations| {
-            let begin = thread_cpu_time();
-            for _ in 0..iterations {
-                sequence += 1;
-                renderer
-                    .render(&frame(sequence), &still, width, &mut pixels)
-                    .expect("render");
-            }
-            thread_cpu_time() - begin
-        })
-    });
+    // A still camera: the background is rendered once and reused.
+    for (name, ball_distance_m) in [
+        ("render_512x368_still_camera", 5.5),
+        ("render_512x368_near_ball", 0.8),
+    ] {
+        let still = samples(0.0, ball_distance_m);
+        c.bench_function(name, |b| {
+            b.iter_custom(|iterations| {
+                let begin = thread_cpu_time();
+                for _ in 0..iterations {
+                    sequence += 1;
+                    renderer
+                        .render(&frame(sequence), &still, width, &mut pixels)
+                        .expect("render");
+                }
+                thread_cpu_time() - begin
+            })
+        });
+    }
     // 1.5 rad/s: about 4.6 px of background blur over the 2 ms exposure.
     let moving = samples(1.5, 5.5);
     c.bench_function("render_512x368_moving_camera", |b| {
@@ -99,19 +105,6 @@ fn bench(c: &mut Criterion) {
                 }
                 renderer
                     .render(&frame(sequence), &shifted, width, &mut pixels)
-                    .expect("render");
-            }
-            thread_cpu_time() - begin
-        })
-    });
-    let near = samples(0.0, 0.8);
-    c.bench_function("render_512x368_near_ball", |b| {
-        b.iter_custom(|iterations| {
-            let begin = thread_cpu_time();
-            for _ in 0..iterations {
-                sequence += 1;
-                renderer
-                    .render(&frame(sequence), &near, width, &mut pixels)
                     .expect("render");
             }
             thread_cpu_time() - begin
