@@ -654,8 +654,63 @@ impl Renderer {
         }
     }
 
-    /// Accumulates the ball over the exposure into the coverage and radiance buffers.
+    /// Accumulates the ball over the exposure into the coverage and radiance buffers, in the
+    /// AVX-512 or AVX2 build where the CPU runs it (the ball's loop is long in `f64` square
+    /// roots and divisions).
     fn render_ball(
+        &mut self,
+        samples: &[SceneSample],
+        start: u64,
+        end: u64,
+        illumination: f64,
+        shadow_depth: f64,
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if self.avx512 {
+                // SAFETY: `avx512` is set only where the CPU was found to support its features.
+                unsafe { self.render_ball_avx512(samples, start, end, illumination, shadow_depth) };
+                return;
+            }
+            if self.avx2 {
+                // SAFETY: `avx2` is set only where the CPU was found to support AVX2.
+                unsafe { self.render_ball_avx2(samples, start, end, illumination, shadow_depth) };
+                return;
+            }
+        }
+        self.render_ball_portable(samples, start, end, illumination, shadow_depth);
+    }
+
+    /// [`Renderer::render_ball`] compiled for AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn render_ball_avx2(
+        &mut self,
+        samples: &[SceneSample],
+        start: u64,
+        end: u64,
+        illumination: f64,
+        shadow_depth: f64,
+    ) {
+        self.render_ball_portable(samples, start, end, illumination, shadow_depth);
+    }
+
+    /// [`Renderer::render_ball`] compiled for AVX-512.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,avx512f,avx512vl,avx512dq")]
+    fn render_ball_avx512(
+        &mut self,
+        samples: &[SceneSample],
+        start: u64,
+        end: u64,
+        illumination: f64,
+        shadow_depth: f64,
+    ) {
+        self.render_ball_portable(samples, start, end, illumination, shadow_depth);
+    }
+
+    #[inline(always)]
+    fn render_ball_portable(
         &mut self,
         samples: &[SceneSample],
         start: u64,
@@ -721,71 +776,16 @@ impl Renderer {
             if bounds.is_empty() {
                 continue;
             }
-            accumulate_ball(
-                &view,
+            view.accumulate(
                 &self.camera,
                 bounds,
                 weight,
                 &mut self.coverage,
                 &mut self.radiance,
-                (self.avx2, self.avx512),
             );
             self.ball_bounds = self.ball_bounds.union(&bounds);
         }
     }
-}
-
-/// [`BallView::accumulate`], in its AVX-512 or AVX2 build where the CPU runs it (`builds`).
-#[cfg_attr(not(target_arch = "x86_64"), allow(unused_variables))]
-fn accumulate_ball(
-    view: &BallView,
-    camera: &CameraIntrinsics,
-    bounds: Bounds,
-    weight: f64,
-    coverage: &mut [f32],
-    radiance: &mut [f32],
-    (avx2, avx512): (bool, bool),
-) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if avx512 {
-            // SAFETY: `avx512` is set only where the CPU was found to support these features.
-            unsafe { accumulate_ball_avx512(view, camera, bounds, weight, coverage, radiance) };
-            return;
-        }
-        if avx2 {
-            // SAFETY: `avx2` is set only where the CPU was found to support AVX2.
-            unsafe { accumulate_ball_avx2(view, camera, bounds, weight, coverage, radiance) };
-            return;
-        }
-    }
-    view.accumulate(camera, bounds, weight, coverage, radiance);
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn accumulate_ball_avx2(
-    view: &BallView,
-    camera: &CameraIntrinsics,
-    bounds: Bounds,
-    weight: f64,
-    coverage: &mut [f32],
-    radiance: &mut [f32],
-) {
-    view.accumulate(camera, bounds, weight, coverage, radiance);
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,avx512f,avx512vl,avx512dq")]
-fn accumulate_ball_avx512(
-    view: &BallView,
-    camera: &CameraIntrinsics,
-    bounds: Bounds,
-    weight: f64,
-    coverage: &mut [f32],
-    radiance: &mut [f32],
-) {
-    view.accumulate(camera, bounds, weight, coverage, radiance);
 }
 
 /// The world direction of the ray through pixel `(x, y)` of `camera` seen from `pose`:

@@ -119,7 +119,7 @@ impl BallView {
     /// nearest the ray for an edge pixel whose centre misses.
     ///
     /// The body is free of branches (each case computed and selected) so that a row
-    /// vectorises; an AVX2 caller inlines it into its own build.
+    /// vectorises; the renderer's AVX2 and AVX-512 builds inline it into theirs.
     #[inline(always)]
     pub fn accumulate(
         &self,
