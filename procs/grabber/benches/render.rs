@@ -1,7 +1,8 @@
 //! One full 512×368 frame of the simulated camera: a ball 5.5 m out, moving at throwing speed,
 //! seen by a still camera (background reused from the previous frame) and by a moving one
 //! (background ray cast and blurred anew every frame); and a ball 0.8 m out (about 82 px in
-//! radius), as in the last moments before a catch, whose render the pixel budget bounds.
+//! radius, wholly in view), as in the last moments before a catch, whose render the pixel
+//! budget bounds.
 //!
 //! Times are the CPU time of the benchmarking thread (CLOCK_THREAD_CPUTIME_ID), so that other
 //! load on a shared machine does not count: the figure is the cost on one core.
@@ -29,10 +30,11 @@ fn samples(camera_radps: f64, ball_distance_m: f64) -> Vec<SceneSample> {
             SceneSample {
                 stamp_nanos: (t * 1e9).round() as u64,
                 ball: Some(BallTruth {
+                    // Off the optical axis by 0.1 m at 5.5 m, the same angle nearer: in view.
                     centre_in_world: Vector3::new(
                         ball_distance_m - 6.0 * t,
-                        0.1 + 0.2 * t,
-                        1.3 + 2.0 * t,
+                        0.1 * ball_distance_m / 5.5 + 0.2 * t,
+                        1.2 + 0.1 * ball_distance_m / 5.5 + 2.0 * t,
                     ),
                     velocity_in_world: Vector3::new(-6.0, 0.2, 2.0),
                     radius_m: 0.0425,
