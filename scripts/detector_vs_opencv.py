@@ -50,7 +50,8 @@ def run_monocatch(binary, frames):
     paths = [str(f["path"]) for f in frames]
     for start in range(0, len(paths), 200):
         out = subprocess.run(
-            [binary, "detect", "--json", "--time", "--radius", f"{RADIUS_MIN_PX}..{RADIUS_MAX_PX}"]
+            [binary, "detect", "--json", "--time", "--radius", f"{RADIUS_MIN_PX}..{RADIUS_MAX_PX}",
+             "--focal-px", str(frames[0]["focal_px"])]
             + paths[start:start + 200],
             check=True, capture_output=True, text=True).stdout
         for line in out.splitlines():

@@ -94,8 +94,23 @@ fn every_streamed_frame_gets_one_detection_of_the_drawn_ball() {
     // A slow camera, so even a loaded machine searches every frame before the next arrives.
     let cell = dir.join("cell.toml");
     std::fs::write(&cell, "[camera]\nframe_rate_hz = 5.0\n").expect("write the cell config");
+    // The detector is told the camera the frames come from (their size and pinhole).
+    let lens = dir.join("detector.toml");
+    std::fs::write(
+        &lens,
+        format!(
+            "[camera]\nwidth_px = {WIDTH}\nheight_px = {HEIGHT}\nprincipal_x_px = {}\nprincipal_y_px = {}\n",
+            0.5 * (WIDTH as f64 - 1.0),
+            0.5 * (HEIGHT as f64 - 1.0)
+        ),
+    )
+    .expect("write the detector config");
 
-    let mut detector = Process::start("monocatch-detector", &domain, &[]);
+    let mut detector = Process::start(
+        "monocatch-detector",
+        &domain,
+        &["--config", lens.to_str().expect("a UTF-8 path")],
+    );
     detector.wait_for_line("subscribed");
     let bus = Bus::open(&domain, "detector-stream-test").expect("open the bus");
     let detections = bus.subscriber(&DETECTIONS, 64).expect("subscribe");

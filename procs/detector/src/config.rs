@@ -1,6 +1,7 @@
 //! The detector's configuration, with the paper's values (section VIII-A) as defaults.
 
 use serde::Deserialize;
+use shared_types::camera::CameraIntrinsics;
 use thiserror::Error;
 
 use crate::affinity::Evaluation;
@@ -71,6 +72,13 @@ pub struct DetectorConfig {
     pub window: WindowConfig,
     /// The sub-pixel refinement (IV-D).
     pub subpixel: SubpixelConfig,
+    /// The camera the frames come from (`[camera]`, the keys of the cell's camera model).
+    /// With it the refinement fits the contour with the silhouette a sphere casts through
+    /// this pinhole, an ellipse away from the optical axis, and reports that ellipse's centre
+    /// and mean semi-axis; without it (`None`, for images of an unknown camera), a circle, as
+    /// the paper does. Default: the cell's camera, as every process assumes. A circle fitted
+    /// to the part of an off-axis ball's rim that shows is up to 0.4 px off its centre.
+    pub camera: Option<CameraIntrinsics>,
     /// Forces an evaluation path; `None` takes the fastest the processor supports.
     pub evaluation: Option<Evaluation>,
 }
@@ -93,6 +101,7 @@ impl Default for DetectorConfig {
             pyramid_levels: 2,
             window: WindowConfig::default(),
             subpixel: SubpixelConfig::default(),
+            camera: Some(CameraIntrinsics::default()),
             evaluation: None,
         }
     }
@@ -239,6 +248,14 @@ pub enum ConfigError {
         /// The value given.
         value: f64,
     },
+    /// A coordinate must be finite.
+    #[error("{name} = {value} must be finite")]
+    NotFinite {
+        /// Which coordinate.
+        name: &'static str,
+        /// The value given.
+        value: f64,
+    },
     /// The pyramid is deeper than 7 levels, or r⁻ shrinks below 3 px on its first level.
     #[error(
         "{levels} pyramid levels with r⁻ = {radius_min} px: need at most 7 levels and r⁻ ≥ 6 px"
@@ -350,6 +367,24 @@ impl DetectorConfig {
                 min_points: s.min_points,
             });
         }
+        if let Some(camera) = &self.camera {
+            for (name, value) in [
+                ("camera.focal_x_px", camera.focal_x_px),
+                ("camera.focal_y_px", camera.focal_y_px),
+            ] {
+                if !(value.is_finite() && value > 0.0) {
+                    return Err(ConfigError::Factor { name, value });
+                }
+            }
+            for (name, value) in [
+                ("camera.principal_x_px", camera.principal_x_px),
+                ("camera.principal_y_px", camera.principal_y_px),
+            ] {
+                if !value.is_finite() {
+                    return Err(ConfigError::NotFinite { name, value });
+                }
+            }
+        }
         Ok(())
     }
 }
@@ -378,6 +413,12 @@ mod tests {
         assert!(toml::from_str::<DetectorConfig>("[window]\nside = 3\n").is_err());
         let forced: DetectorConfig = toml::from_str("evaluation = \"portable\"\n").unwrap();
         assert_eq!(forced.evaluation, Some(Evaluation::Portable));
+        // The camera is the cell's unless a `[camera]` table changes some of its keys.
+        assert_eq!(sut.camera, Some(CameraIntrinsics::default()));
+        let lens: DetectorConfig = toml::from_str("[camera]\nfocal_x_px = 1200.0\n").unwrap();
+        let camera = lens.camera.unwrap();
+        assert_eq!((camera.focal_x_px, camera.focal_y_px), (1200.0, 1550.0));
+        assert!(toml::from_str::<DetectorConfig>("[camera]\nfocal = 1.0\n").is_err());
     }
 
     #[test]
@@ -431,5 +472,20 @@ mod tests {
             ..DetectorConfig::default()
         };
         assert!(matches!(bad.validate(), Err(ConfigError::Factor { .. })));
+        for (focal_x_px, principal_y_px, named) in [
+            (0.0, 183.5, "camera.focal_x_px"),
+            (1550.0, f64::INFINITY, "camera.principal_y_px"),
+        ] {
+            let bad = DetectorConfig {
+                camera: Some(CameraIntrinsics {
+                    focal_x_px,
+                    principal_y_px,
+                    ..CameraIntrinsics::default()
+                }),
+                ..DetectorConfig::default()
+            };
+            let error = bad.validate().unwrap_err();
+            assert!(error.to_string().contains(named), "{error}");
+        }
     }
 }

@@ -28,6 +28,18 @@ pub enum FrameError {
     /// The search itself failed.
     #[error(transparent)]
     Detect(#[from] DetectError),
+    /// The frame is not the size of the camera the detector is configured with.
+    #[error("a {width}×{height} frame from a camera configured as {camera_width}×{camera_height}")]
+    NotTheCamerasSize {
+        /// The frame's width.
+        width: u32,
+        /// The frame's height.
+        height: u32,
+        /// The configured camera's width.
+        camera_width: u32,
+        /// The configured camera's height.
+        camera_height: u32,
+    },
 }
 
 /// The detector sized for the largest frame seen, keeping its track across frames of one
@@ -93,6 +105,17 @@ impl FrameDetector {
         out: &mut Detection,
     ) -> Result<(), FrameError> {
         header.validate(pixels.len())?;
+        // The pinhole's pixels are the camera's: another size would fit a wrong silhouette.
+        if let Some(camera) = &self.config.camera
+            && (header.width, header.height) != (camera.width_px, camera.height_px)
+        {
+            return Err(FrameError::NotTheCamerasSize {
+                width: header.width,
+                height: header.height,
+                camera_width: camera.width_px,
+                camera_height: camera.height_px,
+            });
+        }
         let (width, height) = (header.width as usize, header.height as usize);
         let image = GreyImage::new(pixels, width, height, header.stride_bytes as usize)?;
         if width > self.max_size_px.0 || height > self.max_size_px.1 {
@@ -175,9 +198,18 @@ mod tests {
         (header, pixels)
     }
 
+    /// A detector for frames of any size: no camera, so circles are fitted.
+    fn any_camera() -> FrameDetector {
+        FrameDetector::new(DetectorConfig {
+            camera: None,
+            ..DetectorConfig::default()
+        })
+        .expect("a detector")
+    }
+
     #[test]
     fn a_frame_larger_than_the_detector_rebuilds_it_and_is_searched() {
-        let mut sut = FrameDetector::new(DetectorConfig::default()).expect("a detector");
+        let mut sut = any_camera();
         let (w, h) = (INITIAL_SIZE_PX.0 as u32 + 88, 100);
         let (header, pixels) = disc_frame(w, h, w + 8, 580.0, 50.0);
         let mut out = Detection::default();
@@ -190,8 +222,25 @@ mod tests {
     }
 
     #[test]
-    fn a_malformed_frame_is_answered_with_no_ball_and_a_reason() {
+    fn a_frame_of_another_size_than_the_cameras_is_refused_by_name() {
         let mut sut = FrameDetector::new(DetectorConfig::default()).expect("a detector");
+        let (w, h) = (INITIAL_SIZE_PX.0 as u32, INITIAL_SIZE_PX.1 as u32);
+        let (header, pixels) = disc_frame(w - 2, h, w - 2, 200.0, 150.0);
+        let mut out = Detection::default();
+        let error = sut.detect(&header, &pixels, &mut out).unwrap_err();
+        assert!(
+            matches!(error, FrameError::NotTheCamerasSize { width, camera_width: 512, .. } if width == w - 2),
+            "{error}"
+        );
+        assert!(error.to_string().contains("510×368"), "{error}");
+        let (header, pixels) = disc_frame(w, h, w, 200.0, 150.0);
+        sut.detect(&header, &pixels, &mut out).expect("searched");
+        assert!(out.best().is_some(), "the disc is found");
+    }
+
+    #[test]
+    fn a_malformed_frame_is_answered_with_no_ball_and_a_reason() {
+        let mut sut = any_camera();
         let (header, pixels) = disc_frame(100, 80, 100, 50.0, 40.0);
         for bad in [
             FrameHeader {

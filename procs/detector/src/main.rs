@@ -24,7 +24,8 @@ struct Args {
     /// Bus domain: processes of one cell share it.
     #[arg(long, env = "MONOCATCH_DOMAIN", default_value = DEFAULT_DOMAIN)]
     domain: String,
-    /// Detector configuration (TOML); missing keys take the paper's values.
+    /// Detector configuration (TOML); missing keys take the paper's values, and `[camera]`
+    /// the cell's camera (the frames must be that camera's size).
     #[arg(long)]
     config: Option<PathBuf>,
     /// Pin the detection thread to this core.

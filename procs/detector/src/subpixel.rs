@@ -25,19 +25,40 @@ pub(crate) struct Refined {
     pub residual_rms_px: f64,
 }
 
+/// A point of the contour, in pixels, and its weight in the fit: the square of the intensity
+/// step it was found at. Noise moves a step's placement by about σ/step, so this is its inverse
+/// variance: a rim in the ball's own shade, a few grey levels above the floor behind it, counts
+/// for little against the lit rim's hundred.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct ContourPoint {
+    pub x_px: f64,
+    pub y_px: f64,
+    pub weight: f64,
+    /// The unit ray through the point, in the camera frame, when the pinhole is known.
+    pub ray: [f64; 3],
+}
+
+impl ContourPoint {
+    fn weight_if(&self, weighted: bool) -> f64 {
+        if weighted { self.weight } else { 1.0 }
+    }
+}
+
 /// Buffers and tables of the refinement, allocated once.
 #[derive(Debug, Clone)]
 pub(crate) struct Refiner {
     config: SubpixelConfig,
+    pinhole: Option<Pinhole>,
     cos_sin: Vec<(f32, f32)>,
     profile: Vec<f32>,
-    points: Vec<(f64, f64)>,
+    points: Vec<ContourPoint>,
     residuals: Vec<f64>,
 }
 
 impl Refiner {
-    /// Allocates for circles up to `radius_max_px`.
-    pub fn new(config: &SubpixelConfig, radius_max_px: usize) -> Self {
+    /// Allocates for circles up to `radius_max_px`. With `pinhole`, the contour is fitted
+    /// with the silhouette a sphere casts through it; without, with a circle.
+    pub fn new(config: &SubpixelConfig, pinhole: Option<Pinhole>, radius_max_px: usize) -> Self {
         let n = config.directions;
         let cos_sin = (0..n)
             .map(|i| {
@@ -49,6 +70,7 @@ impl Refiner {
         let samples = (2.0 * half / f64::from(STEP_PX)) as usize + 2;
         Self {
             config: config.clone(),
+            pinhole,
             cos_sin,
             profile: Vec::with_capacity(samples),
             points: Vec::with_capacity(n),
@@ -170,7 +192,7 @@ impl Refiner {
             // and its extremum anywhere.
             let middle = t0 + 0.5 * (lo + hi) as f32 * step;
             let edge = if inner_half_px > EDGE_MAX_INNER_HALF_PX {
-                Some(middle)
+                Some((middle, (p[lo - hb] - p[hi + hb]).abs()))
             } else {
                 let t_guess = if half_transition > EDGE_INNER_HALF_PX {
                     middle
@@ -179,12 +201,19 @@ impl Refiner {
                 };
                 step_edge(image, (xc, yc), (c, s), t_guess, inner_half_px, min_slope)
             };
-            let Some(t) = edge else {
+            let Some((t, step)) = edge else {
                 continue;
             };
             let t = f64::from(t);
-            self.points
-                .push((guess.x_px + t * f64::from(c), guess.y_px + t * f64::from(s)));
+            let (x_px, y_px) = (guess.x_px + t * f64::from(c), guess.y_px + t * f64::from(s));
+            self.points.push(ContourPoint {
+                x_px,
+                y_px,
+                weight: f64::from(step * step),
+                ray: self
+                    .pinhole
+                    .map_or([0.0; 3], |pinhole| pinhole.ray(x_px, y_px)),
+            });
         }
     }
 
@@ -192,7 +221,7 @@ impl Refiner {
     /// those distances by more than `rejection_factor` robust standard deviations (1.4826 ×
     /// their median absolute deviation) and by more than `floor_px`, until none is dropped.
     /// Returns whether any was.
-    fn drop_far_from(&mut self, circle: &FittedCircle, floor_px: f64) -> bool {
+    fn drop_far_from(&mut self, outline: &Outline, floor_px: f64) -> bool {
         let before = self.points.len();
         loop {
             let n = self.points.len();
@@ -201,7 +230,7 @@ impl Refiner {
             }
             let d = &mut self.residuals;
             d.clear();
-            d.extend(self.points.iter().map(|p| radial_residual(circle, p)));
+            d.extend(self.points.iter().map(|p| outline.residual_px(p)));
             let median = *d.select_nth_unstable_by(n / 2, f64::total_cmp).1;
             for v in d.iter_mut() {
                 *v = (*v - median).abs();
@@ -209,7 +238,7 @@ impl Refiner {
             let mad = *d.select_nth_unstable_by(n / 2, f64::total_cmp).1;
             let gate = (self.config.rejection_factor * 1.4826 * mad).max(floor_px);
             self.points
-                .retain(|p| (radial_residual(circle, p) - median).abs() <= gate);
+                .retain(|p| (outline.residual_px(p) - median).abs() <= gate);
             if self.points.len() == n {
                 break;
             }
@@ -217,10 +246,17 @@ impl Refiner {
         self.points.len() < before
     }
 
-    /// The algebraic circle fit of the points, repeated without the points whose distance
-    /// from the circle departs from the mean by more than `rejection_factor` standard
-    /// deviations, until no point is rejected. Returns the circle and the RMS distance of
-    /// the kept points from it.
+    /// The algebraic fit of the points (a circle, or the sphere's cone with a pinhole),
+    /// repeated without the points whose distance from it departs from the mean by more than
+    /// `rejection_factor` standard deviations, until no point is rejected. Returns the fit of
+    /// the kept points weighted by their steps, and the RMS distance of the kept points from
+    /// the unweighted fit.
+    ///
+    /// The rejection and the RMS, which decide whether this is a ball at all, weigh every
+    /// point alike: weighted, a clutter edge's strong part would carry its weak rest, and three
+    /// times as many ball-free frames gave a circle. Only the place of a ball's outline comes
+    /// from the weighted fit: a rim in the ball's own shade, found a few grey levels above the
+    /// floor, is placed as noisily as its step is small.
     ///
     /// Where a ball's rim shows no step (its lower rim in its own shade, as dark as the floor
     /// behind it) the ray finds the next step out, the ball's shadow or the background, 1–9
@@ -233,20 +269,24 @@ impl Refiner {
     /// gates is no circle: the contour does not agree on one.
     fn fit_with_rejection(&mut self, guess: &FittedCircle) -> Option<(FittedCircle, f64)> {
         let min_points = self.config.min_points.max(3);
-        self.drop_far_from(guess, GUESS_GATE_FLOOR_PX);
-        let mut circle = loop {
+        let guess = Outline {
+            circle: *guess,
+            cone: None,
+        };
+        self.drop_far_from(&guess, GUESS_GATE_FLOOR_PX);
+        let mut outline = loop {
             if self.points.len() < min_points {
                 return None;
             }
-            let circle = fit_circle(&self.points)?;
-            if !self.drop_far_from(&circle, FIT_GATE_FLOOR_PX) {
-                break circle;
+            let outline = self.fit(false)?;
+            if !self.drop_far_from(&outline, FIT_GATE_FLOOR_PX) {
+                break outline;
             }
         };
         loop {
             self.residuals.clear();
             self.residuals
-                .extend(self.points.iter().map(|p| radial_residual(&circle, p)));
+                .extend(self.points.iter().map(|p| outline.residual_px(p)));
             let n = self.residuals.len() as f64;
             let mean = self.residuals.iter().sum::<f64>() / n;
             let var = self
@@ -264,7 +304,7 @@ impl Refiner {
                 .count();
             if kept == self.points.len() || kept < min_points {
                 let rms = self.residuals.iter().map(|d| d * d).sum::<f64>() / n;
-                return Some((circle, rms.sqrt()));
+                return Some((self.fit(true)?.circle, rms.sqrt()));
             }
             let mut k = 0;
             let residuals = &self.residuals;
@@ -273,16 +313,158 @@ impl Refiner {
                 k += 1;
                 keep
             });
-            circle = fit_circle(&self.points)?;
+            outline = self.fit(false)?;
+        }
+    }
+
+    /// The outline that fits the points, `weighted` by their steps or not: the sphere's
+    /// silhouette with the pinhole, else a circle.
+    fn fit(&self, weighted: bool) -> Option<Outline> {
+        match self.pinhole {
+            Some(pinhole) => {
+                let focal_px = 0.5 * (pinhole.focal_x_px + pinhole.focal_y_px);
+                let cone = fit_cone(&self.points, weighted, focal_px)?;
+                Some(Outline {
+                    circle: pinhole.silhouette(&cone)?,
+                    cone: Some(cone),
+                })
+            }
+            None => Some(Outline {
+                circle: fit_circle(&self.points, weighted)?,
+                cone: None,
+            }),
         }
     }
 }
 
 /// The distance of `(x, y)` from the circle, positive outside it. √ rather than hypot: no
 /// overflow is possible at pixel scale, and it is several times faster.
-fn radial_residual(circle: &FittedCircle, &(x, y): &(f64, f64)) -> f64 {
-    let (dx, dy) = (x - circle.x_px, y - circle.y_px);
+fn radial_residual(circle: &FittedCircle, p: &ContourPoint) -> f64 {
+    let (dx, dy) = (p.x_px - circle.x_px, p.y_px - circle.y_px);
     (dx * dx + dy * dy).sqrt() - circle.radius_px
+}
+
+/// The pinhole the frames come from (no distortion: the frames are rectified).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Pinhole {
+    pub focal_x_px: f64,
+    pub focal_y_px: f64,
+    pub principal_x_px: f64,
+    pub principal_y_px: f64,
+}
+
+impl Pinhole {
+    /// The unit ray through the pixel `(x, y)`, in the camera frame (z along the axis).
+    fn ray(&self, x_px: f64, y_px: f64) -> [f64; 3] {
+        let (u, v) = (
+            (x_px - self.principal_x_px) / self.focal_x_px,
+            (y_px - self.principal_y_px) / self.focal_y_px,
+        );
+        let n = (u * u + v * v + 1.0).sqrt();
+        [u / n, v / n, 1.0 / n]
+    }
+
+    /// The silhouette of the sphere whose grazing rays form `cone`, as an image circle: the
+    /// centre of its ellipse and the mean of its semi-axes (the circle a least-squares fit
+    /// through the whole ellipse approaches). The cone of half-angle θ about an axis at φ from
+    /// the optical axis cuts the plane z = 1 in an ellipse along the axis's direction `e` in
+    /// the image; with D = cos²φ − sin²θ its centre lies at sin φ cos φ / D along `e`, its
+    /// semi-axes are sin θ cos θ / D along `e` and sin θ / √D across. `None` when the cone
+    /// reaches behind the camera.
+    fn silhouette(&self, cone: &Cone) -> Option<FittedCircle> {
+        let [cx, cy, cz] = cone.axis;
+        let lateral = cx.hypot(cy);
+        let d = cz * cz - cone.sin * cone.sin;
+        if !(d > 0.0 && cz > 0.0) {
+            return None;
+        }
+        let (ex, ey) = if lateral > 0.0 {
+            (cx / lateral, cy / lateral)
+        } else {
+            (1.0, 0.0)
+        };
+        let rho = lateral * cz / d;
+        let (a, b) = (cone.sin * cone.cos / d, cone.sin / d.sqrt());
+        let (fx, fy) = (self.focal_x_px, self.focal_y_px);
+        Some(FittedCircle {
+            x_px: self.principal_x_px + fx * rho * ex,
+            y_px: self.principal_y_px + fy * rho * ey,
+            radius_px: 0.5 * (a * (fx * ex).hypot(fy * ey) + b * (fx * ey).hypot(fy * ex)),
+        })
+    }
+}
+
+/// The rays grazing a sphere: a cone about the unit `axis` towards its centre, of half-angle θ,
+/// and the pixels per radian across its rim.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Cone {
+    axis: [f64; 3],
+    cos: f64,
+    sin: f64,
+    px_per_rad: f64,
+}
+
+/// A fitted outline: its circle in the image and, with a pinhole, the sphere's cone.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Outline {
+    circle: FittedCircle,
+    cone: Option<Cone>,
+}
+
+impl Outline {
+    /// The distance of the point from the outline, in pixels, positive outside it.
+    fn residual_px(&self, p: &ContourPoint) -> f64 {
+        match &self.cone {
+            Some(cone) => {
+                let [a, b, c] = cone.axis;
+                let [x, y, z] = p.ray;
+                let along = a * x + b * y + c * z;
+                let across =
+                    ((b * z - c * y).powi(2) + (c * x - a * z).powi(2) + (a * y - b * x).powi(2))
+                        .sqrt();
+                // The ray's angle from the axis less θ: sin(α − θ) from α's sine and cosine.
+                cone.px_per_rad * (across * cone.cos - along * cone.sin)
+            }
+            None => radial_residual(&self.circle, p),
+        }
+    }
+}
+
+/// Least-squares fit of the cone of rays grazing a sphere to the contour's rays `d_i`,
+/// `weighted` (by `w_i`) or not: every ray on the cone about the unit axis `c` of half-angle θ has `d_i · c = cos θ`,
+/// which with `v = c / cos θ` is linear, `d_i · v = 1`. So `v` solves the 3×3 normal
+/// equations of Σ w_i (d_i · v − 1)², and `c = v / |v|`, `cos θ = 1 / |v|`. `None` for too few
+/// or degenerate points. A circle fitted to the same points in the image would put the
+/// centre of an off-axis ball's elliptical silhouette up to (a − b) off, 0.4 px for a 40 px
+/// ball at this lens's corner, when only part of its rim is found.
+fn fit_cone(points: &[ContourPoint], weighted: bool, focal_px: f64) -> Option<Cone> {
+    if points.len() < 3 {
+        return None;
+    }
+    let (mut m, mut b) = ([[0.0; 3]; 3], [0.0; 3]);
+    for p in points {
+        let w = p.weight_if(weighted);
+        for ((row, bi), &ri) in m.iter_mut().zip(&mut b).zip(&p.ray) {
+            *bi += w * ri;
+            for (mij, &rj) in row.iter_mut().zip(&p.ray) {
+                *mij += w * ri * rj;
+            }
+        }
+    }
+    let v = solve3(m, b)?;
+    let norm = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+    if norm.is_nan() || norm <= 1.0 {
+        return None;
+    }
+    let cos = 1.0 / norm;
+    let axis = [v[0] * cos, v[1] * cos, v[2] * cos];
+    Some(Cone {
+        axis,
+        cos,
+        sin: (1.0 - cos * cos).sqrt(),
+        // Within 2 % over this lens's field, enough for the gates and the fit's RMS.
+        px_per_rad: focal_px / axis[2],
+    })
 }
 
 /// Least gate against the integer guess, in pixels: twice its own error, which moves true
@@ -307,8 +489,8 @@ const EDGE_ACROSS_PX: f32 = 1.0;
 const EDGE_OUTER_PX: f32 = 1.5;
 
 /// The edge along the ray `centre + t·direction` near `t_guess`, where the profile steps from
-/// the ball's intensity to the background's, placed by balancing areas; `None` unless the step
-/// is at least `min_step` grey levels.
+/// the ball's intensity to the background's, placed by balancing areas, and the step's height
+/// there; `None` unless the step is at least `min_step` grey levels.
 ///
 /// The inflection of the profile is not the edge of a shaded sphere: towards its rim the
 /// shading falls steeply to the ambient level (as the square root of the distance from the
@@ -326,7 +508,7 @@ fn step_edge(
     t_guess: f32,
     inner_half_px: f32,
     min_step: f32,
-) -> Option<f32> {
+) -> Option<(f32, f32)> {
     let k = (EDGE_OUTER_PX / STEP_PX).round() as usize;
     let n = 2 * (k + (inner_half_px / STEP_PX).round() as usize) + 1;
     debug_assert!(n <= EDGE_MAX_SAMPLES, "inner part {inner_half_px} px");
@@ -392,8 +574,12 @@ fn step_edge(
     let u = 2.0 * r / (da + disc.sqrt());
     let width = offset(last) - a;
     let edge = t_guess + a + u;
-    ((0.0..=width).contains(&u) && edge > EDGE_ACROSS_PX)
-        .then(|| edge + EDGE_ACROSS_PX * EDGE_ACROSS_PX / (3.0 * edge))
+    ((0.0..=width).contains(&u) && edge > EDGE_ACROSS_PX).then(|| {
+        (
+            edge + EDGE_ACROSS_PX * EDGE_ACROSS_PX / (3.0 * edge),
+            da + q * u,
+        )
+    })
 }
 
 /// Half-width of the band searched for the contour around a radius, in pixels.
@@ -403,34 +589,38 @@ fn half_width_px(config: &SubpixelConfig, radius_px: f64) -> f64 {
         .max(config.search_half_width_fraction * radius_px)
 }
 
-/// Least-squares fit of x² + y² + ξ₁x + ξ₂y + ξ₃ = 0 to `points` (section IV-D), giving
-/// x_c = −ξ₁/2, y_c = −ξ₂/2, r_c = √(¼(ξ₁² + ξ₂²) − ξ₃). `None` for collinear or too few
-/// points.
-pub(crate) fn fit_circle(points: &[(f64, f64)]) -> Option<FittedCircle> {
+/// Least-squares fit of x² + y² + ξ₁x + ξ₂y + ξ₃ = 0 to `points` (section IV-D), `weighted`
+/// by their weights or not, giving x_c = −ξ₁/2, y_c = −ξ₂/2, r_c = √(¼(ξ₁² + ξ₂²) − ξ₃).
+/// `None` for collinear or too few points.
+pub(crate) fn fit_circle(points: &[ContourPoint], weighted: bool) -> Option<FittedCircle> {
     if points.len() < 3 {
         return None;
     }
     // Centred coordinates keep the normal equations well conditioned.
-    let n = points.len() as f64;
-    let (mx, my) = points
-        .iter()
-        .fold((0.0, 0.0), |(a, b), &(x, y)| (a + x / n, b + y / n));
-    // Normal equations Mᵀ M ξ = Mᵀ b with rows [u v 1] and b = −(u² + v²).
+    let w: f64 = points.iter().map(|p| p.weight_if(weighted)).sum();
+    if w.is_nan() || w <= 0.0 {
+        return None;
+    }
+    let (mx, my) = points.iter().fold((0.0, 0.0), |(a, b), p| {
+        let k = p.weight_if(weighted);
+        (a + k * p.x_px / w, b + k * p.y_px / w)
+    });
+    // Normal equations Mᵀ W M ξ = Mᵀ W b with rows [u v 1] and b = −(u² + v²).
     let (mut suu, mut suv, mut svv, mut su, mut sv) = (0.0, 0.0, 0.0, 0.0, 0.0);
     let (mut bu, mut bv, mut b1) = (0.0, 0.0, 0.0);
-    for &(x, y) in points {
-        let (u, v) = (x - mx, y - my);
+    for p in points {
+        let (u, v, k) = (p.x_px - mx, p.y_px - my, p.weight_if(weighted));
         let q = -(u * u + v * v);
-        suu += u * u;
-        suv += u * v;
-        svv += v * v;
-        su += u;
-        sv += v;
-        bu += u * q;
-        bv += v * q;
-        b1 += q;
+        suu += k * u * u;
+        suv += k * u * v;
+        svv += k * v * v;
+        su += k * u;
+        sv += k * v;
+        bu += k * u * q;
+        bv += k * v * q;
+        b1 += k * q;
     }
-    let m = [[suu, suv, su], [suv, svv, sv], [su, sv, n]];
+    let m = [[suu, suv, su], [suv, svv, sv], [su, sv, w]];
     let xi = solve3(m, [bu, bv, b1])?;
     let (uc, vc) = (-0.5 * xi[0], -0.5 * xi[1]);
     let r2 = uc * uc + vc * vc - xi[2];
@@ -501,12 +691,14 @@ mod tests {
         for k in 0..16 {
             let theta = std::f32::consts::TAU * k as f32 / 16.0;
             let (c, s) = (theta.cos(), theta.sin());
-            let edge = step_edge(&image, (xc as f32, yc as f32), (c, s), 14.0, 1.25, 8.0)
+            let (edge, step) = step_edge(&image, (xc as f32, yc as f32), (c, s), 14.0, 1.25, 8.0)
                 .expect("a step of 40 grey levels is an edge");
             assert!(
                 (f64::from(edge) - radius).abs() < 0.06,
                 "at {theta:.2} rad: {edge} px against {radius}"
             );
+            // The levels either side meet at the rim at 100 and 60 grey levels.
+            assert!((step - 40.0).abs() < 1.0, "at {theta:.2} rad: step {step}");
         }
     }
 
@@ -517,7 +709,7 @@ mod tests {
         let (pixels, (xc, yc)) = disk::<128>(50.0, |rho| 240.0 - 9.0 * (rho - 30.0).max(0.0));
         let image = GreyImage::new(&pixels, 128, 128, 128).unwrap();
         let config = SubpixelConfig::default();
-        let mut sut = Refiner::new(&config, 42);
+        let mut sut = Refiner::new(&config, None, 42);
         let refined = sut
             .refine(&image, xc.round(), yc.round(), 41.0, 1.0)
             .expect("the ramp is circular");
@@ -547,31 +739,122 @@ mod tests {
         }
     }
 
+    /// An unweighted contour point at `(x, y)`, without its ray.
+    fn point(x_px: f64, y_px: f64) -> ContourPoint {
+        ContourPoint {
+            x_px,
+            y_px,
+            weight: 1.0,
+            ray: [0.0; 3],
+        }
+    }
+
     #[test]
     fn fit_recovers_an_exact_circle_from_an_arc() {
         let (xc, yc, r) = (13.37, -4.21, 8.9);
-        let points: Vec<(f64, f64)> = (0..9)
+        let points: Vec<ContourPoint> = (0..9)
             .map(|i| {
                 let t = 0.3 + 0.2 * f64::from(i);
-                (xc + r * t.cos(), yc + r * t.sin())
+                point(xc + r * t.cos(), yc + r * t.sin())
             })
             .collect();
-        let sut = fit_circle(&points).unwrap();
+        let sut = fit_circle(&points, false).unwrap();
         assert!((sut.x_px - xc).abs() < 1e-9);
         assert!((sut.y_px - yc).abs() < 1e-9);
         assert!((sut.radius_px - r).abs() < 1e-9);
     }
 
     #[test]
+    fn the_cone_fit_recovers_an_off_axis_spheres_silhouette_from_part_of_its_rim() {
+        // A 9 cm ball 1.2 m out near the image's corner: its silhouette is an ellipse whose
+        // semi-axes differ by 0.5 px. Its centre and mean semi-axis, the truth, are measured
+        // on 20 000 projected points of the whole rim: the midpoints and half-lengths of its
+        // extents along and across the major axis. Only the upper 150° of the rim is given.
+        let pinhole = Pinhole {
+            focal_x_px: 1550.0,
+            focal_y_px: 1550.0,
+            principal_x_px: 255.5,
+            principal_y_px: 183.5,
+        };
+        let centre = [0.125, -0.08, 1.2f64];
+        let distance =
+            (centre[0] * centre[0] + centre[1] * centre[1] + centre[2] * centre[2]).sqrt();
+        let axis = centre.map(|v| v / distance);
+        let sin = 0.045 / distance;
+        let cos = (1.0 - sin * sin).sqrt();
+        // An orthonormal pair across the axis, e1 in the plane of the axis and the optical axis.
+        let lateral = axis[0].hypot(axis[1]);
+        let e2 = [-axis[1] / lateral, axis[0] / lateral, 0.0];
+        let e1 = [
+            e2[1] * axis[2] - e2[2] * axis[1],
+            e2[2] * axis[0] - e2[0] * axis[2],
+            e2[0] * axis[1] - e2[1] * axis[0],
+        ];
+        let rim = |psi: f64| {
+            let d: [f64; 3] = std::array::from_fn(|i| {
+                cos * axis[i] + sin * (psi.cos() * e1[i] + psi.sin() * e2[i])
+            });
+            (
+                pinhole.principal_x_px + pinhole.focal_x_px * d[0] / d[2],
+                pinhole.principal_y_px + pinhole.focal_y_px * d[1] / d[2],
+            )
+        };
+        let (ex, ey) = (axis[0] / lateral, axis[1] / lateral);
+        let (mut along, mut across) = ((f64::MAX, f64::MIN), (f64::MAX, f64::MIN));
+        for k in 0..20_000 {
+            let (x, y) = rim(std::f64::consts::TAU * f64::from(k) / 20_000.0);
+            let (a, c) = (x * ex + y * ey, -x * ey + y * ex);
+            along = (along.0.min(a), along.1.max(a));
+            across = (across.0.min(c), across.1.max(c));
+        }
+        let (a_mid, c_mid) = (0.5 * (along.0 + along.1), 0.5 * (across.0 + across.1));
+        let truth = (a_mid * ex - c_mid * ey, a_mid * ey + c_mid * ex);
+        let (semi_major, semi_minor) = (0.5 * (along.1 - along.0), 0.5 * (across.1 - across.0));
+        assert!(semi_major - semi_minor > 0.4, "{semi_major} {semi_minor}");
+        let truth_radius = 0.5 * (semi_major + semi_minor);
+        // The upper 150° of the rim in the image (y up is −y), 1° apart, as contour points.
+        let points: Vec<ContourPoint> = (0..20_000)
+            .map(|k| rim(std::f64::consts::TAU * f64::from(k) / 20_000.0))
+            .filter(|&(x, y)| {
+                let angle = (-(y - truth.1)).atan2(x - truth.0).to_degrees();
+                (15.0..165.0).contains(&angle)
+            })
+            .step_by(50)
+            .map(|(x_px, y_px)| ContourPoint {
+                x_px,
+                y_px,
+                weight: 1.0,
+                ray: pinhole.ray(x_px, y_px),
+            })
+            .collect();
+        assert!(points.len() > 100);
+        let cone = fit_cone(&points, false, 1550.0).unwrap();
+        let fitted = pinhole.silhouette(&cone).unwrap();
+        let off = |c: &FittedCircle| (c.x_px - truth.0).hypot(c.y_px - truth.1);
+        assert!(off(&fitted) < 1e-3, "{fitted:?} against {truth:?}");
+        assert!((fitted.radius_px - truth_radius).abs() < 1e-3, "{fitted:?}");
+        let outline = Outline {
+            circle: fitted,
+            cone: Some(cone),
+        };
+        assert!(points.iter().all(|p| outline.residual_px(p).abs() < 1e-6));
+        // A circle through the same arc is off by a quarter of a pixel.
+        let circle = fit_circle(&points, false).unwrap();
+        assert!(off(&circle) > 0.25, "{circle:?}");
+    }
+
+    #[test]
     fn fit_refuses_collinear_points() {
-        let points: Vec<(f64, f64)> = (0..5).map(|i| (f64::from(i), 2.0 * f64::from(i))).collect();
-        assert!(fit_circle(&points).is_none());
+        let points: Vec<ContourPoint> = (0..5)
+            .map(|i| point(f64::from(i), 2.0 * f64::from(i)))
+            .collect();
+        assert!(fit_circle(&points, false).is_none());
     }
 
     #[test]
     fn rejection_discards_outliers_and_recovers_the_circle() {
         let config = SubpixelConfig::default();
-        let mut sut = Refiner::new(&config, 20);
+        let mut sut = Refiner::new(&config, None, 20);
         let (xc, yc, r) = (30.25, 20.75, 11.4);
         sut.points.clear();
         for i in 0..48 {
@@ -579,7 +862,7 @@ mod tests {
             // Every twelfth point is pulled 0.4 px outward by a clutter edge: within the
             // robust gates' floors, so that the rejection by the standard deviation drops it.
             let ri = if i % 12 == 0 { r + 0.4 } else { r };
-            sut.points.push((xc + ri * t.cos(), yc + ri * t.sin()));
+            sut.points.push(point(xc + ri * t.cos(), yc + ri * t.sin()));
         }
         let guess = FittedCircle {
             x_px: 30.0,
@@ -596,10 +879,10 @@ mod tests {
     /// The exact contour of the circle `(xc, yc, r)` over the upper half of the image and a
     /// little more (image y points down), 25 of 48 directions, and `extra` more points at the
     /// given angles (degrees) and distances from the centre.
-    fn upper_arc_and(xc: f64, yc: f64, r: f64, extra: &[(f64, f64)]) -> Vec<(f64, f64)> {
+    fn upper_arc_and(xc: f64, yc: f64, r: f64, extra: &[(f64, f64)]) -> Vec<ContourPoint> {
         let at = |degrees: f64, rho: f64| {
             let t = degrees.to_radians();
-            (xc + rho * t.cos(), yc + rho * t.sin())
+            point(xc + rho * t.cos(), yc + rho * t.sin())
         };
         (0..48)
             .map(|i| 7.5 * f64::from(i))
@@ -616,7 +899,7 @@ mod tests {
         // the centre 2.1 px low; the robust gates drop exactly those three.
         let (xc, yc, r) = (30.25, 40.75, 20.3);
         let config = SubpixelConfig::default();
-        let mut sut = Refiner::new(&config, 30);
+        let mut sut = Refiner::new(&config, None, 30);
         sut.points = upper_arc_and(
             xc,
             yc,
@@ -644,7 +927,7 @@ mod tests {
         // from its circle by up to 1.3 px, most of them one way: none is an outlier.
         let (xc, yc, r) = (30.25, 40.75, 20.3);
         let config = SubpixelConfig::default();
-        let mut sut = Refiner::new(&config, 30);
+        let mut sut = Refiner::new(&config, None, 30);
         sut.points = upper_arc_and(xc, yc, r, &[(60.0, r), (120.0, r)]);
         let guess = FittedCircle {
             x_px: 30.0,
@@ -672,7 +955,7 @@ mod tests {
         let yc = yc - top_row as f64;
         assert!((yc - radius - 2.3).abs() < 0.01, "{yc}");
         let config = SubpixelConfig::default();
-        let mut sut = Refiner::new(&config, 40);
+        let mut sut = Refiner::new(&config, None, 40);
         let guess = FittedCircle {
             x_px: xc.round(),
             y_px: yc.round(),

@@ -13,14 +13,14 @@ const W: usize = 112;
 const H: usize = 112;
 
 fn detectors() -> (Detector, Detector) {
-    let refined = Detector::new(DetectorConfig::default(), W, H).unwrap();
+    let refined = Detector::new(common::circles(), W, H).unwrap();
     let integer = Detector::new(
         DetectorConfig {
             subpixel: SubpixelConfig {
                 enabled: false,
                 ..SubpixelConfig::default()
             },
-            ..DetectorConfig::default()
+            ..common::circles()
         },
         W,
         H,

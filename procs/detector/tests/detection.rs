@@ -15,7 +15,7 @@ const H: usize = 192;
 #[test]
 fn full_frame_detection_finds_the_ball_in_at_least_99_5_percent_of_frames() {
     let mut rng = ChaCha8Rng::seed_from_u64(11);
-    let mut sut = Detector::new(DetectorConfig::default(), W, H).unwrap();
+    let mut sut = Detector::new(common::circles(), W, H).unwrap();
     let frames = 200;
     let mut found = 0;
     let mut worst = (0.0f64, 0.0f64);
@@ -57,7 +57,7 @@ fn full_frame_detection_finds_the_ball_in_at_least_99_5_percent_of_frames() {
 #[test]
 fn no_detection_on_ball_free_cluttered_frames() {
     let mut rng = ChaCha8Rng::seed_from_u64(12);
-    let mut sut = Detector::new(DetectorConfig::default(), W, H).unwrap();
+    let mut sut = Detector::new(common::circles(), W, H).unwrap();
     let frames = 200;
     let mut false_positives = 0;
     for _ in 0..frames {
@@ -88,7 +88,7 @@ fn row_pitch_is_honoured_and_bad_inputs_are_refused() {
     for y in 0..H {
         padded[y * stride..y * stride + W].copy_from_slice(&pixels[y * W..(y + 1) * W]);
     }
-    let mut sut = Detector::new(DetectorConfig::default(), W, H).unwrap();
+    let mut sut = Detector::new(common::circles(), W, H).unwrap();
     let tight = sut
         .detect_full_frame(&GreyImage::new(&pixels, W, H, W).unwrap())
         .unwrap()
@@ -157,7 +157,7 @@ fn a_weak_full_frame_candidate_is_kept_only_if_its_contour_fits_within_the_bound
     };
 
     // The ball's own fit, with the default rule.
-    let mut sut = Detector::new(DetectorConfig::default(), W, H).unwrap();
+    let mut sut = Detector::new(common::circles(), W, H).unwrap();
     let found = *sut
         .detect(&image, 0)
         .unwrap()
@@ -170,7 +170,7 @@ fn a_weak_full_frame_candidate_is_kept_only_if_its_contour_fits_within_the_bound
     let weak = |bound_px: f64| DetectorConfig {
         response_clear: 1.0,
         weak_max_residual_px: bound_px,
-        ..DetectorConfig::default()
+        ..common::circles()
     };
     let mut strict = Detector::new(weak(0.5 * residual_px), W, H).unwrap();
     let refused = strict.detect(&image, 0).unwrap();
@@ -229,7 +229,7 @@ fn a_ball_whose_lower_half_is_as_dark_as_the_floor_is_found_by_its_own_circle() 
         let config = DetectorConfig {
             radius_min_px: 6,
             radius_max_px: 20,
-            ..DetectorConfig::default()
+            ..common::circles()
         };
         let mut sut = Detector::new(config, 128, 96).unwrap();
         let best = sut.detect(&image, 0).unwrap().circles.first().copied();

@@ -7,7 +7,7 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
 use common::{Background, Ball, Conditions, render};
-use detector::{Detector, DetectorConfig, GreyImage};
+use detector::{Detector, GreyImage};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -62,7 +62,7 @@ fn detecting_and_tracking_allocate_nothing() {
             render(&mut rng, w, h, &background, &balls, &conditions)
         })
         .collect();
-    let mut sut = Detector::new(DetectorConfig::default(), w, h).unwrap();
+    let mut sut = Detector::new(common::circles(), w, h).unwrap();
     let before = ALLOCATIONS.with(Cell::get);
     let mut found = 0;
     for (k, pixels) in frames.iter().enumerate() {

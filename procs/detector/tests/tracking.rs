@@ -50,7 +50,7 @@ fn window_follows_a_moving_growing_ball_and_full_frame_recovers_it() {
         noise_sigma: 2.0,
         gain: 1.0,
     };
-    let mut sut = Detector::new(DetectorConfig::default(), W, H).unwrap();
+    let mut sut = Detector::new(common::circles(), W, H).unwrap();
     let frames = 30;
     for k in 0..frames {
         let ball = ball_at(k);
@@ -120,7 +120,7 @@ fn a_ball_lost_after_growing_beyond_the_first_detections_radii_is_found_again() 
         noise_sigma: 2.0,
         gain: 1.0,
     };
-    let config = DetectorConfig::default();
+    let config = common::circles();
     let mut sut = Detector::new(config.clone(), W, H).unwrap();
     // Tracked up to 18 px, beyond r⁺ = 14 of the first detection.
     let frames = 29;
@@ -194,7 +194,7 @@ fn two_balls_give_two_candidates_best_first() {
     };
     let pixels = render(&mut rng, W, H, &background, &[sharp, other], &conditions);
     let image = GreyImage::new(&pixels, W, H, W).unwrap();
-    let mut sut = Detector::new(DetectorConfig::default(), W, H).unwrap();
+    let mut sut = Detector::new(common::circles(), W, H).unwrap();
     let circles = sut.detect_full_frame(&image).unwrap();
     assert_eq!(circles.len(), 2, "{circles:?}");
     assert!(circles[0].score >= circles[1].score, "best first");
@@ -213,17 +213,17 @@ fn all_evaluation_paths_give_identical_circles_and_pyramid_agrees_with_full_sear
     let mut portable = Detector::new(
         DetectorConfig {
             evaluation: Some(Evaluation::Portable),
-            ..DetectorConfig::default()
+            ..common::circles()
         },
         W,
         H,
     )
     .unwrap();
-    let mut fastest = Detector::new(DetectorConfig::default(), W, H).unwrap();
+    let mut fastest = Detector::new(common::circles(), W, H).unwrap();
     let mut no_pyramid = Detector::new(
         DetectorConfig {
             pyramid_levels: 0,
-            ..DetectorConfig::default()
+            ..common::circles()
         },
         W,
         H,
@@ -275,7 +275,7 @@ fn a_window_at_the_image_border_is_clipped_to_the_image() {
     };
     let pixels = render(&mut rng, W, H, &background, &[ball], &conditions);
     let image = GreyImage::new(&pixels, W, H, W).unwrap();
-    let mut sut = Detector::new(DetectorConfig::default(), W, H).unwrap();
+    let mut sut = Detector::new(common::circles(), W, H).unwrap();
     assert_eq!(sut.detect(&image, 0).unwrap().search, SearchKind::FullFrame);
     let detection = sut.detect(&image, FRAME_NANOS).unwrap();
     assert_eq!(detection.search, SearchKind::Window);
@@ -308,7 +308,7 @@ fn a_large_ball_smeared_by_its_motion_is_refined_near_its_mean_centre() {
         radius_max_px: 49,
     };
     let mut kept = 0;
-    let mut sut = Detector::new(DetectorConfig::default(), W, H).unwrap();
+    let mut sut = Detector::new(common::circles(), W, H).unwrap();
     let balls = 20;
     for _ in 0..balls {
         let background = Background::random(&mut rng, W, H);

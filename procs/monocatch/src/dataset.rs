@@ -2,7 +2,9 @@
 //! and a `truth.jsonl`, to measure any circle detector against.
 //!
 //! Each line of `truth.jsonl`: `{"file", "condition", "centre_x_px", "centre_y_px",
-//! "radius_px", "blur_px"}`, the ball fields `null` on ball-free frames. The centre and radius
+//! "radius_px", "blur_px", "focal_px"}`, the ball fields `null` on ball-free frames;
+//! `focal_px` is the rendering camera's focal length, its principal point the image's centre
+//! (`monocatch detect --focal-px` takes it). The centre and radius
 //! are the centre and mean semi-axis of the sphere's exact silhouette (an ellipse off the
 //! optical axis), averaged over the exposure; see [`scenes::silhouette`]. Pixels have (0, 0)
 //! at the centre of the top-left pixel, x to the right, y down. The same seed writes the same
@@ -49,6 +51,7 @@ struct TruthLine<'a> {
     centre_y_px: Option<f64>,
     radius_px: Option<f64>,
     blur_px: Option<f64>,
+    focal_px: f64,
 }
 
 /// Runs `monocatch dataset`.
@@ -61,7 +64,15 @@ pub fn run(args: &DatasetArgs) -> anyhow::Result<()> {
             .with_context(|| format!("cannot create {}", truth_path.display()))?,
     );
     let mut generator = Generator::new(args.seed).context("setting up the renderer")?;
-    let (width, height) = (generator.camera().width_px, generator.camera().height_px);
+    let camera = *generator.camera();
+    let (width, height) = (camera.width_px, camera.height_px);
+    // What `focal_px` says of the camera.
+    anyhow::ensure!(
+        camera.focal_x_px == camera.focal_y_px
+            && camera.principal_x_px == 0.5 * (f64::from(width) - 1.0)
+            && camera.principal_y_px == 0.5 * (f64::from(height) - 1.0),
+        "the dataset's camera must have square pixels and its principal point at the centre"
+    );
     for &condition in &args.conditions {
         for index in 0..args.count {
             let frame = generator.frame(condition)?;
@@ -78,6 +89,7 @@ pub fn run(args: &DatasetArgs) -> anyhow::Result<()> {
                 centre_y_px: frame.truth.map(|t| t.centre_y_px),
                 radius_px: frame.truth.map(|t| t.radius_px),
                 blur_px: frame.truth.map(|t| t.blur_px),
+                focal_px: camera.focal_x_px,
             };
             writeln!(truth_file, "{}", serde_json::to_string(&line)?)?;
         }

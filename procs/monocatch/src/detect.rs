@@ -7,6 +7,7 @@ use anyhow::{Context, bail};
 use clap::Args;
 use detector::{Circle, Detector, DetectorConfig, GreyImage};
 use serde::Serialize;
+use shared_types::camera::CameraIntrinsics;
 
 /// Options of `monocatch detect`.
 #[derive(Debug, Args)]
@@ -17,6 +18,11 @@ pub struct DetectArgs {
     /// Radii searched, `MIN..MAX` in pixels (default: the detector's first-detection range).
     #[arg(long, value_parser = parse_radius_range)]
     radius: Option<RadiusRange>,
+    /// Focal length of the images' camera, in pixels, with the principal point at the image's
+    /// centre: the contour is then fitted with the silhouette a sphere casts through that
+    /// pinhole (an ellipse away from the centre) instead of a circle.
+    #[arg(long, value_parser = parse_focal_px)]
+    focal_px: Option<f64>,
     /// Print one JSON line per image.
     #[arg(long)]
     json: bool,
@@ -74,10 +80,24 @@ pub fn parse_radius_range(text: &str) -> Result<RadiusRange, RadiusRangeError> {
     })
 }
 
+/// Parses a focal length in pixels: finite and positive.
+fn parse_focal_px(text: &str) -> Result<f64, String> {
+    match text.trim().parse::<f64>() {
+        Ok(f) if f.is_finite() && f > 0.0 => Ok(f),
+        _ => Err(format!(
+            "focal length {text:?} is not a positive number of pixels"
+        )),
+    }
+}
+
 /// The detector configuration for `radius`: the paper's values, without the pyramid when the
-/// smallest radius would shrink below 3 px on its first, half-resolution level.
+/// smallest radius would shrink below 3 px on its first, half-resolution level. The images'
+/// camera is unknown ([`camera_for`] sets it per image size), so circles are fitted.
 fn config_for(radius: Option<RadiusRange>) -> DetectorConfig {
-    let mut config = DetectorConfig::default();
+    let mut config = DetectorConfig {
+        camera: None,
+        ..DetectorConfig::default()
+    };
     if let Some(range) = radius {
         config.radius_min_px = range.min_px;
         config.radius_max_px = range.max_px;
@@ -107,11 +127,26 @@ struct ImageJson<'a> {
     detect_us: Option<f64>,
 }
 
+/// The pinhole of focal length `focal_px` whose principal point is the centre of a
+/// `width`×`height` image.
+fn camera_for(focal_px: f64, width: usize, height: usize) -> CameraIntrinsics {
+    CameraIntrinsics {
+        width_px: width as u32,
+        height_px: height as u32,
+        focal_x_px: focal_px,
+        focal_y_px: focal_px,
+        principal_x_px: 0.5 * (width as f64 - 1.0),
+        principal_y_px: 0.5 * (height as f64 - 1.0),
+        ..CameraIntrinsics::default()
+    }
+}
+
 /// Searches the image at `path`; the detector is rebuilt only when the image size changes.
 /// Returns the circles and the time the search took.
 fn search(
     path: &std::path::Path,
     config: &DetectorConfig,
+    focal_px: Option<f64>,
     detector: &mut Option<((usize, usize), Detector)>,
 ) -> anyhow::Result<(Vec<Circle>, std::time::Duration)> {
     let grey = image::open(path)
@@ -123,8 +158,11 @@ fn search(
     let detector = match detector {
         Some((size, built)) if *size == (width, height) => built,
         _ => {
-            let built =
-                Detector::new(config.clone(), width, height).context("building the detector")?;
+            let config = DetectorConfig {
+                camera: focal_px.map(|f| camera_for(f, width, height)),
+                ..config.clone()
+            };
+            let built = Detector::new(config, width, height).context("building the detector")?;
             &mut detector.insert(((width, height), built)).1
         }
     };
@@ -141,7 +179,7 @@ pub fn run(args: &DetectArgs) -> anyhow::Result<()> {
     let mut failed = 0usize;
     let mut detector = None;
     for path in &args.images {
-        let (circles, took) = match search(path, &config, &mut detector) {
+        let (circles, took) = match search(path, &config, args.focal_px, &mut detector) {
             Ok(found) => found,
             Err(error) => {
                 eprintln!("error: {error:#}");
@@ -239,6 +277,21 @@ mod tests {
                 .to_string()
                 .contains("\"1.5\"")
         );
+    }
+
+    #[test]
+    fn a_focal_length_is_a_positive_number_and_centres_its_principal_point() {
+        assert_eq!(parse_focal_px("1550"), Ok(1550.0));
+        for bad in ["0", "-3", "inf", "NaN", "f"] {
+            let error = parse_focal_px(bad).unwrap_err();
+            assert!(error.contains(&format!("{bad:?}")), "{error}");
+        }
+        // The cell's camera is such a pinhole.
+        let cell = CameraIntrinsics::default();
+        let camera = camera_for(cell.focal_x_px, 512, 368);
+        assert_eq!(camera, cell);
+        // Without one, circles are fitted: the images' camera is unknown.
+        assert_eq!(config_for(None).camera, None);
     }
 
     #[test]

@@ -8,21 +8,25 @@ mod scenes;
 
 use detector::{Circle, Detector, DetectorConfig, GreyImage};
 use scenes::{Condition, Generator, Truth};
+use shared_types::camera::CameraIntrinsics;
 
 /// Ball frames per condition.
 const BALL_FRAMES: usize = 200;
 /// Ball-free frames: 1000 bound the false-detection rate at 0.1 % to within a frame or two.
 const EMPTY_FRAMES: usize = 1000;
 
-/// The configuration `monocatch detect --radius 8..40` uses: the paper's values over the
-/// dataset's radii, with one pyramid level (8 px is 4 px on the half image).
-fn detector_for(width: usize, height: usize) -> Detector {
+/// The configuration `monocatch detect --radius 8..40 --focal-px F` uses on the dataset's
+/// frames: the paper's values over the dataset's radii, with one pyramid level (8 px is 4 px
+/// on the half image), and the camera that rendered them.
+fn detector_for(camera: &CameraIntrinsics) -> Detector {
     let config = DetectorConfig {
         radius_min_px: 8,
         radius_max_px: 40,
+        camera: Some(*camera),
         ..DetectorConfig::default()
     };
-    Detector::new(config, width, height).expect("the dataset's configuration is valid")
+    let (w, h) = (camera.width_px as usize, camera.height_px as usize);
+    Detector::new(config, w, h).expect("the dataset's configuration is valid")
 }
 
 /// The circle that is the ball: the best one, if its centre lies within half the true radius
@@ -50,7 +54,7 @@ fn measure(condition: Condition, seed: u64) -> Measured {
     let mut generator = Generator::new(seed).expect("default scene renders");
     let camera = *generator.camera();
     let (w, h) = (camera.width_px as usize, camera.height_px as usize);
-    let mut sut = detector_for(w, h);
+    let mut sut = detector_for(&camera);
     let (mut centre, mut radius, mut blur) = (Vec::new(), Vec::new(), Vec::new());
     let mut missed = Vec::new();
     for k in 0..BALL_FRAMES {
@@ -107,17 +111,17 @@ struct Bounds {
 ///
 /// The bounds are NOT all met yet on the cell's rendered frames with the whole-frame
 /// search over 8–40 px. The detection rate reaches 99.5 % only under light: the detector
-/// misses 1 % of still balls, 1.5 % of blurred ones and 1.5 % under 2–6 DN of noise. Most of
-/// the misses are balls lit from above whose lower half is as dark as the floor behind it:
-/// the lit cap alone reads as a smaller circle, its terminator as its lower rim. The search
-/// grows a rejected cap into the ball's own circle, but where the coarse level holds no
-/// candidate near the ball (under noise the coarse image, subsampled without smoothing,
-/// loses a few; on still frames clutter outranks the cap) nothing is there to grow. The
-/// centre and radius errors meet the bounds on still balls and under light; on blurred balls
-/// the centre error is 0.195 px (0.189 px before growing also found three large balls
-/// smeared by 9–12 px, 0.1–0.6 px off), and
-/// under noise the step placement, which integrates the profile, is noisier than the
-/// inflection was (0.21 px against 0.14 px).
+/// misses 1 % of still and of blurred balls and 1.5 % under 2–6 DN of noise. Most of the
+/// misses are balls lit from above whose lower half is as dark as the floor behind it: the lit
+/// cap alone reads as a smaller circle, its terminator as its lower rim. The search grows a
+/// rejected cap into the ball's own circle, but where the coarse level holds no candidate near
+/// the ball (under noise the coarse image, subsampled without smoothing, loses a few; on still
+/// frames clutter outranks the cap) nothing is there to grow. The centre error meets the bound
+/// on every condition but blur, where it is 0.17 px: large balls smeared by 8–12 px are fitted
+/// 0.5–0.8 px off, the rim found on their sides 0.3–0.8 px inside the mean silhouette, where
+/// the shading falling to the rim and the smear make one slope. (Before the contour was fitted
+/// with the sphere's silhouette through the camera's pinhole, and weighted by its steps, the
+/// centre RMS was 0.134 / 0.195 / 0.215 / 0.144 px still / blur / noise / light.)
 fn assert_reached(condition: Condition, seed: u64, reached: Bounds) {
     let m = measure(condition, seed);
     let name = condition.name();
@@ -146,8 +150,8 @@ fn assert_reached(condition: Condition, seed: u64, reached: Bounds) {
 fn a_still_ball_is_found_with_sub_pixel_centre_and_radius() {
     let reached = Bounds {
         detection_rate: 0.99,
-        centre_rms_px: 0.135,
-        radius_rms_px: 0.12,
+        centre_rms_px: 0.075,
+        radius_rms_px: 0.1,
     };
     assert_reached(Condition::Static, 11, reached);
 }
@@ -155,9 +159,9 @@ fn a_still_ball_is_found_with_sub_pixel_centre_and_radius() {
 #[test]
 fn a_ball_blurred_by_its_motion_and_the_cameras_is_found_near_its_mean_silhouette() {
     let reached = Bounds {
-        detection_rate: 0.985,
-        centre_rms_px: 0.2,
-        radius_rms_px: 0.18,
+        detection_rate: 0.99,
+        centre_rms_px: 0.18,
+        radius_rms_px: 0.195,
     };
     assert_reached(Condition::Blur, 12, reached);
 }
@@ -166,8 +170,8 @@ fn a_ball_blurred_by_its_motion_and_the_cameras_is_found_near_its_mean_silhouett
 fn a_ball_under_sensor_noise_is_found_with_sub_pixel_accuracy() {
     let reached = Bounds {
         detection_rate: 0.985,
-        centre_rms_px: 0.22,
-        radius_rms_px: 0.175,
+        centre_rms_px: 0.145,
+        radius_rms_px: 0.145,
     };
     assert_reached(Condition::Noise, 13, reached);
 }
@@ -176,8 +180,8 @@ fn a_ball_under_sensor_noise_is_found_with_sub_pixel_accuracy() {
 fn a_ball_under_dim_or_bright_light_and_shadows_is_found_with_sub_pixel_accuracy() {
     let reached = Bounds {
         detection_rate: 0.995,
-        centre_rms_px: 0.15,
-        radius_rms_px: 0.115,
+        centre_rms_px: 0.075,
+        radius_rms_px: 0.095,
     };
     assert_reached(Condition::Light, 14, reached);
 }
@@ -187,7 +191,7 @@ fn ball_free_frames_give_no_detection_in_at_least_999_of_1000() {
     let mut generator = Generator::new(15).expect("default scene renders");
     let camera = *generator.camera();
     let (w, h) = (camera.width_px as usize, camera.height_px as usize);
-    let mut sut = detector_for(w, h);
+    let mut sut = detector_for(&camera);
     let mut false_detections = 0usize;
     for k in 0..EMPTY_FRAMES {
         let frame = generator.frame(Condition::Empty).expect("frame renders");

@@ -4,8 +4,18 @@
 
 #![allow(dead_code)] // each test binary uses a different part of the renderer
 
+use detector::DetectorConfig;
 use rand::{Rng, RngExt};
 use rand_distr::{Distribution, Normal};
+
+/// The detector's defaults without a camera: this renderer draws circles, not a pinhole's view
+/// of a sphere, so the refinement fits circles.
+pub fn circles() -> DetectorConfig {
+    DetectorConfig {
+        camera: None,
+        ..DetectorConfig::default()
+    }
+}
 
 /// A ball in a frame: true centre (midpoint of the exposure) and radius, in pixels.
 #[derive(Debug, Clone, Copy)]
