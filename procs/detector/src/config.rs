@@ -169,6 +169,15 @@ pub struct SubpixelConfig {
     pub search_half_width_min_px: f64,
     /// Half-width of that band per pixel of radius. Default 0.3.
     pub search_half_width_fraction: f64,
+    /// Least arc of the circle, in degrees, that the kept contour points must cover with no
+    /// gap wider than three directions (22.5° at the default 48). Default 80: a ball shows at
+    /// least its lit cap whole, while the end of a bar or panel as tall as the ball's diameter
+    /// shows three short arcs about its three sides, split at its corners: on the simulated
+    /// camera's ball-free frames of one scene such ends gave 32 of 1000 frames a circle, 2
+    /// with this bound, and the balls missed among 1600 frames of that scene fell from 16 to 12
+    /// (a rejected end no longer outranks the ball). 60° left 4 such frames; 100° lost
+    /// blurred balls.
+    pub min_arc_deg: f64,
     /// Least intensity step for an edge, in grey levels: across one pixel where the contour
     /// is searched, and between the levels either side where it is placed at the step (all
     /// but transitions too wide to place so). Default 8.
@@ -200,6 +209,7 @@ impl Default for SubpixelConfig {
             directions: 48,
             rejection_factor: 2.5,
             min_points: 18,
+            min_arc_deg: 80.0,
             search_half_width_min_px: 4.0,
             search_half_width_fraction: 0.3,
             min_edge_step: 8.0,
@@ -248,6 +258,9 @@ pub enum ConfigError {
         /// The value given.
         value: f64,
     },
+    /// The least covered arc lies outside [0°, 360°].
+    #[error("subpixel.min_arc_deg = {0} must lie in [0, 360]")]
+    Arc(f64),
     /// A coordinate must be finite.
     #[error("{name} = {value} must be finite")]
     NotFinite {
@@ -367,6 +380,9 @@ impl DetectorConfig {
                 min_points: s.min_points,
             });
         }
+        if !(0.0..=360.0).contains(&s.min_arc_deg) {
+            return Err(ConfigError::Arc(s.min_arc_deg));
+        }
         if let Some(camera) = &self.camera {
             for (name, value) in [
                 ("camera.focal_x_px", camera.focal_x_px),
@@ -472,6 +488,14 @@ mod tests {
             ..DetectorConfig::default()
         };
         assert!(matches!(bad.validate(), Err(ConfigError::Factor { .. })));
+        let bad = DetectorConfig {
+            subpixel: SubpixelConfig {
+                min_arc_deg: 400.0,
+                ..SubpixelConfig::default()
+            },
+            ..DetectorConfig::default()
+        };
+        assert_eq!(bad.validate(), Err(ConfigError::Arc(400.0)));
         for (focal_x_px, principal_y_px, named) in [
             (0.0, 183.5, "camera.focal_x_px"),
             (1550.0, f64::INFINITY, "camera.principal_y_px"),

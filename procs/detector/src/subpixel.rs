@@ -80,8 +80,9 @@ impl Refiner {
 
     /// Refines the circle at centre `(x_px, y_px)` with radius `radius_px` (the integer
     /// detection). Returns `None` when too few contour points are found or agree on a circle,
-    /// when they lie farther from their circle than `max_residual_px` (RMS), or when the fit
-    /// leaves the searched band: then no circular edge is there.
+    /// when they lie farther from their circle than `max_residual_px` (RMS), cover no
+    /// unbroken arc of `min_arc_deg`, or when the fit leaves the searched band: then no
+    /// circular edge is there.
     pub fn refine(
         &mut self,
         image: &GreyImage<'_>,
@@ -116,10 +117,44 @@ impl Refiner {
         let moved = (current.x_px - start.x_px).hypot(current.y_px - start.y_px);
         let limit = half_width_px(&self.config, start.radius_px);
         let inside = moved <= limit && (current.radius_px - start.radius_px).abs() <= limit;
-        (inside && residual_rms_px <= max_residual_px).then_some(Refined {
+        let arc_ok = self.longest_arc_rad(&current) >= self.config.min_arc_deg.to_radians();
+        (inside && arc_ok && residual_rms_px <= max_residual_px).then_some(Refined {
             circle: current,
             residual_rms_px,
         })
+    }
+
+    /// The longest arc of `circle` the contour points cover with no gap wider than
+    /// [`ARC_GAP_DIRECTIONS`] directions, in radians.
+    fn longest_arc_rad(&mut self, circle: &FittedCircle) -> f64 {
+        let angles = &mut self.residuals;
+        angles.clear();
+        angles.extend(
+            self.points
+                .iter()
+                .map(|p| (p.y_px - circle.y_px).atan2(p.x_px - circle.x_px)),
+        );
+        angles.sort_unstable_by(f64::total_cmp);
+        let n = angles.len();
+        if n < 2 {
+            return 0.0;
+        }
+        let gap_max = ARC_GAP_DIRECTIONS * std::f64::consts::TAU / self.cos_sin.len() as f64 + 1e-9;
+        let gap = |i: usize| (angles[(i + 1) % n] - angles[i]).rem_euclid(std::f64::consts::TAU);
+        let Some(wide) = (0..n).find(|&i| gap(i) > gap_max) else {
+            return std::f64::consts::TAU;
+        };
+        let (mut run, mut best) = (0.0f64, 0.0f64);
+        for k in 1..=n {
+            let i = (wide + k) % n;
+            if gap(i) > gap_max {
+                run = 0.0;
+            } else {
+                run += gap(i);
+                best = best.max(run);
+            }
+        }
+        best
     }
 
     /// Fills `points` with one contour point per radial direction where the profile's
@@ -467,6 +502,9 @@ fn fit_cone(points: &[ContourPoint], weighted: bool, focal_px: f64) -> Option<Co
     })
 }
 
+/// Widest gap, in directions, within a covered arc (see [`Refiner::longest_arc_rad`]).
+const ARC_GAP_DIRECTIONS: f64 = 3.0;
+
 /// Least gate against the integer guess, in pixels: twice its own error, which moves true
 /// contour points up to that far apart in their distance from the guess's circle.
 const GUESS_GATE_FLOOR_PX: f64 = 2.0;
@@ -747,6 +785,51 @@ mod tests {
             weight: 1.0,
             ray: [0.0; 3],
         }
+    }
+
+    #[test]
+    fn the_covered_arc_spans_gaps_of_up_to_three_directions_only() {
+        let config = SubpixelConfig::default();
+        let mut sut = Refiner::new(&config, None, 20);
+        let circle = FittedCircle {
+            x_px: 30.0,
+            y_px: 20.0,
+            radius_px: 10.0,
+        };
+        let arc = |sut: &mut Refiner, directions: &[i32]| {
+            sut.points = directions
+                .iter()
+                .map(|&k| {
+                    let t = f64::from(k) * 7.5f64.to_radians();
+                    point(30.0 + 10.0 * t.cos(), 20.0 + 10.0 * t.sin())
+                })
+                .collect();
+            sut.longest_arc_rad(&circle).to_degrees()
+        };
+        // All 48 directions: the whole circle.
+        let all: Vec<i32> = (0..48).collect();
+        assert!((arc(&mut sut, &all) - 360.0).abs() < 1e-9);
+        // 27 directions (195°) with two missing inside: a gap of 3 directions is bridged.
+        let cap: Vec<i32> = (-26..=0).filter(|k| *k != -9 && *k != -10).collect();
+        assert!(
+            (arc(&mut sut, &cap) - 195.0).abs() < 1e-6,
+            "{}",
+            arc(&mut sut, &cap)
+        );
+        // A gap of four directions splits it, into 97.5° and 67.5°.
+        let split: Vec<i32> = (-26..=0).filter(|k| !(-12..=-10).contains(k)).collect();
+        assert!(
+            (arc(&mut sut, &split) - 97.5).abs() < 1e-6,
+            "{}",
+            arc(&mut sut, &split)
+        );
+        // A bar's end: three arcs of 45° about its sides, split at its corners.
+        let end: Vec<i32> = (-3..=3).chain(9..=15).chain(-15..=-9).collect();
+        assert!(
+            (arc(&mut sut, &end) - 45.0).abs() < 1e-6,
+            "{}",
+            arc(&mut sut, &end)
+        );
     }
 
     #[test]
