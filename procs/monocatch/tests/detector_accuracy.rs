@@ -145,7 +145,7 @@ struct Bounds {
 /// falling to the rim and the smear make one slope. Before the contour was fitted with the
 /// sphere's silhouette through the camera's pinhole and weighted by its steps, and before the
 /// unbroken arc was asked for, the same frames gave: detected 99.25 / 98.25 / 97.75 / 99.0 %,
-/// centre RMS 0.13 / 0.22 / 0.21 / 0.14 px (from the two scenes' RMS).
+/// centre RMS 0.127 / 0.224 / 0.208 / 0.142 px, radius RMS 0.109 / 0.200 / 0.162 / 0.115 px.
 fn assert_reached(condition: Condition, seeds: [u64; 2], reached: Bounds) {
     let m = measure(condition, seeds);
     let name = condition.name();
