@@ -113,14 +113,29 @@ fn paths() -> Vec<(&'static str, Evaluation)> {
 }
 
 fn detector(pyramid_levels: u32, subpixel: bool, evaluation: Evaluation) -> Detector {
+    detector_with(
+        pyramid_levels,
+        subpixel,
+        evaluation,
+        DetectorConfig::default(),
+    )
+}
+
+/// As [`detector`], over `base` instead of the defaults.
+fn detector_with(
+    pyramid_levels: u32,
+    subpixel: bool,
+    evaluation: Evaluation,
+    base: DetectorConfig,
+) -> Detector {
     let config = DetectorConfig {
         pyramid_levels,
         evaluation: Some(evaluation),
         subpixel: SubpixelConfig {
             enabled: subpixel,
-            ..SubpixelConfig::default()
+            ..base.subpixel.clone()
         },
-        ..DetectorConfig::default()
+        ..base
     };
     Detector::new(config, W, H).expect("default configuration is valid")
 }
@@ -191,9 +206,19 @@ fn tracking_window(c: &mut Criterion<ThreadCpuTime>) {
         radius_max_px: 14,
     };
     let mut group = c.benchmark_group("window_38x38_r10-14");
+    // The default refinement fits the sphere's silhouette through the cell's camera; the
+    // circle's, without a camera, beside it.
+    let circle = DetectorConfig {
+        camera: None,
+        ..DetectorConfig::default()
+    };
     for (name, evaluation) in paths() {
-        for (subpixel, label) in [(true, "subpixel"), (false, "integer")] {
-            let mut sut = detector(1, subpixel, evaluation);
+        for (subpixel, label, base) in [
+            (true, "subpixel", DetectorConfig::default()),
+            (true, "subpixel_circle", circle.clone()),
+            (false, "integer", DetectorConfig::default()),
+        ] {
+            let mut sut = detector_with(1, subpixel, evaluation, base);
             let found = sut
                 .detect_in_window(&image, &window)
                 .expect("valid")
