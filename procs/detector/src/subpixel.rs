@@ -139,7 +139,10 @@ impl Refiner {
         if n < 2 {
             return 0.0;
         }
-        let gap_max = ARC_GAP_DIRECTIONS * std::f64::consts::TAU / self.cos_sin.len() as f64 + 1e-9;
+        // Half a direction more: the rays leave the guess's centre, not the fit's, so their
+        // angles about the fit are a few degrees from the directions'.
+        let gap_max =
+            (ARC_GAP_DIRECTIONS + 0.5) * std::f64::consts::TAU / self.cos_sin.len() as f64;
         let gap = |i: usize| (angles[(i + 1) % n] - angles[i]).rem_euclid(std::f64::consts::TAU);
         let Some(wide) = (0..n).find(|&i| gap(i) > gap_max) else {
             return std::f64::consts::TAU;
