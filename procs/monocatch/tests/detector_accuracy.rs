@@ -140,7 +140,7 @@ struct Bounds {
 /// rejected cap into the ball's own circle, but where the coarse level holds no candidate near
 /// the ball (under noise the coarse image, subsampled without smoothing, loses a few; on still
 /// frames clutter outranks the cap) nothing is there to grow. The centre error meets the bound
-/// on every condition but blur, 0.155 px: large balls smeared by 8–12 px are fitted 0.5–0.8 px
+/// on every condition but blur, 0.152 px: large balls smeared by 8–12 px are fitted 0.5–0.8 px
 /// off, the rim found on their sides 0.3–0.8 px inside the mean silhouette, where the shading
 /// falling to the rim and the smear make one slope. Before the contour was fitted with the
 /// sphere's silhouette through the camera's pinhole and weighted by its steps, and before the
@@ -184,8 +184,8 @@ fn a_still_ball_is_found_with_sub_pixel_centre_and_radius() {
 fn a_ball_blurred_by_its_motion_and_the_cameras_is_found_near_its_mean_silhouette() {
     let reached = Bounds {
         detection_rate: 0.99,
-        centre_rms_px: 0.16,
-        radius_rms_px: 0.175,
+        centre_rms_px: 0.155,
+        radius_rms_px: 0.16,
     };
     assert_reached(Condition::Blur, [12, 78], reached);
 }
