@@ -5,7 +5,7 @@
 //! frame is OpenCV's: x right, y down, z along the optical axis. Normalised image coordinates
 //! `s = [X, Y]` are those of eq. 7 of the paper: `p_o^c = z^c·[X, Y, 1]ᵀ`.
 
-use nalgebra::{Point2, Point3, Vector2};
+use nalgebra::{Point2, Point3, Vector2, Vector3};
 use serde::Deserialize;
 
 /// Pinhole intrinsics and image size (no lens distortion: the frames are rectified).
@@ -32,6 +32,22 @@ pub struct CameraIntrinsics {
     pub frame_rate_hz: f64,
     /// Exposure time of one frame (s).
     pub exposure_secs: f64,
+}
+
+/// A sphere's silhouette in the image: an ellipse, in pixels
+/// ([`CameraIntrinsics::sphere_silhouette`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Silhouette {
+    /// x of the ellipse's centre.
+    pub centre_x_px: f64,
+    /// y of the ellipse's centre.
+    pub centre_y_px: f64,
+    /// Mean of the two semi-axes.
+    pub radius_px: f64,
+    /// Half the ellipse's extent along x.
+    pub half_width_px: f64,
+    /// Half the ellipse's extent along y.
+    pub half_height_px: f64,
 }
 
 impl Default for CameraIntrinsics {
@@ -85,6 +101,53 @@ impl CameraIntrinsics {
     /// Depth (m) of a sphere of `radius_m` that appears with `radius_px`: `Z = f·R/r`.
     pub fn depth_from_radius(&self, radius_m: f64, radius_px: f64) -> f64 {
         self.focal_x_px * radius_m / radius_px
+    }
+
+    /// The silhouette of a sphere seen within the half-angle θ (`sin θ = sin_half_angle`, the
+    /// sphere's radius over its distance) about the unit direction `towards_centre` in the
+    /// camera frame, or `None` when that cone of grazing rays is not wholly in front of the
+    /// camera.
+    ///
+    /// The cone's axis makes the angle φ with the optical axis, `cos φ = c_z`. The plane
+    /// `z = 1` of normalised coordinates cuts it in an ellipse whose major axis points along
+    /// `e = (c_x, c_y)/|(c_x, c_y)|`; with `D = cos²φ − sin²θ`, the rays at φ ± θ reach
+    /// `tan(φ ± θ)`, so the centre lies at `ρ = sin φ·cos φ / D` along `e` and the semi-axes are
+    /// `a = sin θ·cos θ / D` (along `e`) and `b = sin θ / √D` (across it). In pixels the axes are
+    /// `a·(f_x·e_x, f_y·e_y)` and `b·(−f_x·e_y, f_y·e_x)`; the radius reported is the mean of
+    /// their lengths (which a least-squares circle through the whole contour approaches, the
+    /// ellipse being within (a − b)²/(8a) px of that circle's equal-area radius), exact for a
+    /// circle.
+    pub fn sphere_silhouette(
+        &self,
+        towards_centre: &Vector3<f64>,
+        sin_half_angle: f64,
+    ) -> Option<Silhouette> {
+        let c = towards_centre;
+        let sin_theta = sin_half_angle;
+        let d = c.z * c.z - sin_theta * sin_theta;
+        if !(d > 0.0 && c.z > 0.0 && sin_theta < 1.0) {
+            return None;
+        }
+        let cos_theta = (1.0 - sin_theta * sin_theta).sqrt();
+        let lateral = c.x.hypot(c.y);
+        let (ex, ey) = if lateral > 0.0 {
+            (c.x / lateral, c.y / lateral)
+        } else {
+            (1.0, 0.0)
+        };
+        let rho = lateral * c.z / d;
+        let a = sin_theta * cos_theta / d;
+        let b = sin_theta / d.sqrt();
+        let (fx, fy) = (self.focal_x_px, self.focal_y_px);
+        let major = (a * fx * ex, a * fy * ey);
+        let minor = (-b * fx * ey, b * fy * ex);
+        Some(Silhouette {
+            centre_x_px: self.principal_x_px + fx * rho * ex,
+            centre_y_px: self.principal_y_px + fy * rho * ey,
+            radius_px: 0.5 * (major.0.hypot(major.1) + minor.0.hypot(minor.1)),
+            half_width_px: major.0.hypot(minor.0),
+            half_height_px: major.1.hypot(minor.1),
+        })
     }
 
     /// The frame period (ns).

@@ -9,7 +9,7 @@ use crate::image::{GreyImage, subsample};
 use crate::kernel::Sweep;
 use crate::search::{Peak, Searcher, Thresholds, suppress_non_maxima};
 use crate::sobel::Region;
-use crate::subpixel::{Pinhole, Refiner};
+use crate::subpixel::Refiner;
 
 /// A circle found in an image, in pixels ((0, 0) at the centre of the top-left pixel, x to
 /// the right, y down).
@@ -234,16 +234,7 @@ impl Detector {
             max_width,
             max_height,
             searcher: Searcher::new(max_width, max_height, config.track_radius_max_px),
-            refiner: Refiner::new(
-                &config.subpixel,
-                config.camera.map(|camera| Pinhole {
-                    focal_x_px: camera.focal_x_px,
-                    focal_y_px: camera.focal_y_px,
-                    principal_x_px: camera.principal_x_px,
-                    principal_y_px: camera.principal_y_px,
-                }),
-                config.track_radius_max_px,
-            ),
+            refiner: Refiner::new(&config.subpixel, config.camera, config.track_radius_max_px),
             small: vec![
                 0;
                 if config.pyramid_levels > 0 {

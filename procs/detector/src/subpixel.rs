@@ -2,6 +2,9 @@
 //! intensity profiles, found at their inflection and placed at the intensity step there, an
 //! algebraic least-squares circle fit, and iterative rejection of incoherent points.
 
+use nalgebra::{Point2, Vector3};
+use shared_types::camera::{CameraIntrinsics, Silhouette};
+
 use crate::config::SubpixelConfig;
 use crate::image::GreyImage;
 
@@ -16,6 +19,17 @@ pub(crate) struct FittedCircle {
     pub x_px: f64,
     pub y_px: f64,
     pub radius_px: f64,
+}
+
+/// The image circle of a sphere's silhouette: its ellipse's centre and mean semi-axis.
+impl From<Silhouette> for FittedCircle {
+    fn from(s: Silhouette) -> Self {
+        Self {
+            x_px: s.centre_x_px,
+            y_px: s.centre_y_px,
+            radius_px: s.radius_px,
+        }
+    }
 }
 
 /// A refined circle and the RMS distance of its contour points from it, in pixels.
@@ -37,8 +51,8 @@ pub(crate) struct ContourPoint {
     pub x_px: f64,
     pub y_px: f64,
     pub weight: f64,
-    /// The unit ray through the point, in the camera frame, when the pinhole is known.
-    pub ray: [f64; 3],
+    /// The unit ray through the point, in the camera frame, when the camera is known.
+    pub ray: Vector3<f64>,
 }
 
 impl ContourPoint {
@@ -51,7 +65,7 @@ impl ContourPoint {
 #[derive(Debug, Clone)]
 pub(crate) struct Refiner {
     config: SubpixelConfig,
-    pinhole: Option<Pinhole>,
+    camera: Option<CameraIntrinsics>,
     cos_sin: Vec<(f32, f32)>,
     profile: Vec<f32>,
     points: Vec<ContourPoint>,
@@ -59,9 +73,13 @@ pub(crate) struct Refiner {
 }
 
 impl Refiner {
-    /// Allocates for circles up to `radius_max_px`. With `pinhole`, the contour is fitted
-    /// with the silhouette a sphere casts through it; without, with a circle.
-    pub fn new(config: &SubpixelConfig, pinhole: Option<Pinhole>, radius_max_px: usize) -> Self {
+    /// Allocates for circles up to `radius_max_px`. With `camera`, the contour is fitted
+    /// with the silhouette a sphere casts through its pinhole; without, with a circle.
+    pub fn new(
+        config: &SubpixelConfig,
+        camera: Option<CameraIntrinsics>,
+        radius_max_px: usize,
+    ) -> Self {
         let n = config.directions;
         let cos_sin = (0..n)
             .map(|i| {
@@ -73,7 +91,7 @@ impl Refiner {
         let samples = (2.0 * half / f64::from(STEP_PX)) as usize + 2;
         Self {
             config: config.clone(),
-            pinhole,
+            camera,
             cos_sin,
             profile: Vec::with_capacity(samples),
             points: Vec::with_capacity(n),
@@ -252,8 +270,9 @@ impl Refiner {
                 y_px,
                 weight: f64::from((step / inner_half_px).powi(2)),
                 ray: self
-                    .pinhole
-                    .map_or([0.0; 3], |pinhole| pinhole.ray(x_px, y_px)),
+                    .camera
+                    .as_ref()
+                    .map_or(Vector3::zeros(), |camera| ray_through(camera, x_px, y_px)),
             });
         }
     }
@@ -361,12 +380,12 @@ impl Refiner {
     /// The outline that fits the points, `weighted` by their steps or not: the sphere's
     /// silhouette with the pinhole, else a circle.
     fn fit(&self, weighted: bool) -> Option<Outline> {
-        match self.pinhole {
-            Some(pinhole) => {
-                let focal_px = 0.5 * (pinhole.focal_x_px + pinhole.focal_y_px);
+        match &self.camera {
+            Some(camera) => {
+                let focal_px = 0.5 * (camera.focal_x_px + camera.focal_y_px);
                 let cone = fit_cone(&self.points, weighted, focal_px)?;
                 Some(Outline {
-                    circle: pinhole.silhouette(&cone)?,
+                    circle: camera.sphere_silhouette(&cone.axis, cone.sin)?.into(),
                     cone: Some(cone),
                 })
             }
@@ -385,61 +404,17 @@ fn radial_residual(circle: &FittedCircle, p: &ContourPoint) -> f64 {
     (dx * dx + dy * dy).sqrt() - circle.radius_px
 }
 
-/// The pinhole the frames come from (no distortion: the frames are rectified).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub(crate) struct Pinhole {
-    pub focal_x_px: f64,
-    pub focal_y_px: f64,
-    pub principal_x_px: f64,
-    pub principal_y_px: f64,
-}
-
-impl Pinhole {
-    /// The unit ray through the pixel `(x, y)`, in the camera frame (z along the axis).
-    fn ray(&self, x_px: f64, y_px: f64) -> [f64; 3] {
-        let (u, v) = (
-            (x_px - self.principal_x_px) / self.focal_x_px,
-            (y_px - self.principal_y_px) / self.focal_y_px,
-        );
-        let n = (u * u + v * v + 1.0).sqrt();
-        [u / n, v / n, 1.0 / n]
-    }
-
-    /// The silhouette of the sphere whose grazing rays form `cone`, as an image circle: the
-    /// centre of its ellipse and the mean of its semi-axes (the circle a least-squares fit
-    /// through the whole ellipse approaches). The cone of half-angle θ about an axis at φ from
-    /// the optical axis cuts the plane z = 1 in an ellipse along the axis's direction `e` in
-    /// the image; with D = cos²φ − sin²θ its centre lies at sin φ cos φ / D along `e`, its
-    /// semi-axes are sin θ cos θ / D along `e` and sin θ / √D across. `None` when the cone
-    /// reaches behind the camera.
-    fn silhouette(&self, cone: &Cone) -> Option<FittedCircle> {
-        let [cx, cy, cz] = cone.axis;
-        let lateral = cx.hypot(cy);
-        let d = cz * cz - cone.sin * cone.sin;
-        if !(d > 0.0 && cz > 0.0) {
-            return None;
-        }
-        let (ex, ey) = if lateral > 0.0 {
-            (cx / lateral, cy / lateral)
-        } else {
-            (1.0, 0.0)
-        };
-        let rho = lateral * cz / d;
-        let (a, b) = (cone.sin * cone.cos / d, cone.sin / d.sqrt());
-        let (fx, fy) = (self.focal_x_px, self.focal_y_px);
-        Some(FittedCircle {
-            x_px: self.principal_x_px + fx * rho * ex,
-            y_px: self.principal_y_px + fy * rho * ey,
-            radius_px: 0.5 * (a * (fx * ex).hypot(fy * ey) + b * (fx * ey).hypot(fy * ex)),
-        })
-    }
+/// The unit ray through the pixel `(x, y)` of `camera`, in the camera frame.
+fn ray_through(camera: &CameraIntrinsics, x_px: f64, y_px: f64) -> Vector3<f64> {
+    let s = camera.normalise(Point2::new(x_px, y_px));
+    Vector3::new(s.x, s.y, 1.0).normalize()
 }
 
 /// The rays grazing a sphere: a cone about the unit `axis` towards its centre, of half-angle θ,
 /// and the pixels per radian across its rim.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Cone {
-    axis: [f64; 3],
+    axis: Vector3<f64>,
     cos: f64,
     sin: f64,
     px_per_rad: f64,
@@ -457,12 +432,7 @@ impl Outline {
     fn residual_px(&self, p: &ContourPoint) -> f64 {
         match &self.cone {
             Some(cone) => {
-                let [a, b, c] = cone.axis;
-                let [x, y, z] = p.ray;
-                let along = a * x + b * y + c * z;
-                let across =
-                    ((b * z - c * y).powi(2) + (c * x - a * z).powi(2) + (a * y - b * x).powi(2))
-                        .sqrt();
+                let (along, across) = (cone.axis.dot(&p.ray), cone.axis.cross(&p.ray).norm());
                 // The ray's angle from the axis less θ: sin(α − θ) from α's sine and cosine.
                 cone.px_per_rad * (across * cone.cos - along * cone.sin)
             }
@@ -485,26 +455,26 @@ fn fit_cone(points: &[ContourPoint], weighted: bool, focal_px: f64) -> Option<Co
     let (mut m, mut b) = ([[0.0; 3]; 3], [0.0; 3]);
     for p in points {
         let w = p.weight_if(weighted);
-        for ((row, bi), &ri) in m.iter_mut().zip(&mut b).zip(&p.ray) {
+        for ((row, bi), &ri) in m.iter_mut().zip(&mut b).zip(p.ray.iter()) {
             *bi += w * ri;
-            for (mij, &rj) in row.iter_mut().zip(&p.ray) {
+            for (mij, &rj) in row.iter_mut().zip(p.ray.iter()) {
                 *mij += w * ri * rj;
             }
         }
     }
-    let v = solve3(m, b)?;
-    let norm = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+    let v = Vector3::from(solve3(m, b)?);
+    let norm = v.norm();
     if norm.is_nan() || norm <= 1.0 {
         return None;
     }
     let cos = 1.0 / norm;
-    let axis = [v[0] * cos, v[1] * cos, v[2] * cos];
+    let axis = v * cos;
     Some(Cone {
         axis,
         cos,
         sin: (1.0 - cos * cos).sqrt(),
         // Within 2 % over this lens's field, enough for the gates and the fit's RMS.
-        px_per_rad: focal_px / axis[2],
+        px_per_rad: focal_px / axis.z,
     })
 }
 
@@ -702,6 +672,7 @@ fn solve3(m: [[f64; 3]; 3], b: [f64; 3]) -> Option<[f64; 3]> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::Point3;
 
     /// An N×N image of a disk of radius `radius` centred 0.7 px left of and 0.6 px below its
     /// middle, area-sampled on a 16×16 grid per pixel, over a background of 60 grey levels;
@@ -789,7 +760,7 @@ mod tests {
             x_px,
             y_px,
             weight: 1.0,
-            ray: [0.0; 3],
+            ray: Vector3::zeros(),
         }
     }
 
@@ -859,36 +830,21 @@ mod tests {
         // semi-axes differ by 0.5 px. Its centre and mean semi-axis, the truth, are measured
         // on 20 000 projected points of the whole rim: the midpoints and half-lengths of its
         // extents along and across the major axis. Only the upper 150° of the rim is given.
-        let pinhole = Pinhole {
-            focal_x_px: 1550.0,
-            focal_y_px: 1550.0,
-            principal_x_px: 255.5,
-            principal_y_px: 183.5,
-        };
-        let centre = [0.125, -0.08, 1.2f64];
-        let distance =
-            (centre[0] * centre[0] + centre[1] * centre[1] + centre[2] * centre[2]).sqrt();
-        let axis = centre.map(|v| v / distance);
+        let camera = CameraIntrinsics::default();
+        let axis = Vector3::new(0.125, -0.08, 1.2f64);
+        let (distance, axis) = (axis.norm(), axis.normalize());
         let sin = 0.045 / distance;
         let cos = (1.0 - sin * sin).sqrt();
         // An orthonormal pair across the axis, e1 in the plane of the axis and the optical axis.
-        let lateral = axis[0].hypot(axis[1]);
-        let e2 = [-axis[1] / lateral, axis[0] / lateral, 0.0];
-        let e1 = [
-            e2[1] * axis[2] - e2[2] * axis[1],
-            e2[2] * axis[0] - e2[0] * axis[2],
-            e2[0] * axis[1] - e2[1] * axis[0],
-        ];
+        let lateral = axis.x.hypot(axis.y);
+        let e2 = Vector3::new(-axis.y / lateral, axis.x / lateral, 0.0);
+        let e1 = e2.cross(&axis);
         let rim = |psi: f64| {
-            let d: [f64; 3] = std::array::from_fn(|i| {
-                cos * axis[i] + sin * (psi.cos() * e1[i] + psi.sin() * e2[i])
-            });
-            (
-                pinhole.principal_x_px + pinhole.focal_x_px * d[0] / d[2],
-                pinhole.principal_y_px + pinhole.focal_y_px * d[1] / d[2],
-            )
+            let d = cos * axis + sin * (psi.cos() * e1 + psi.sin() * e2);
+            let pixel = camera.project(&Point3::from(d)).unwrap();
+            (pixel.x, pixel.y)
         };
-        let (ex, ey) = (axis[0] / lateral, axis[1] / lateral);
+        let (ex, ey) = (axis.x / lateral, axis.y / lateral);
         let (mut along, mut across) = ((f64::MAX, f64::MIN), (f64::MAX, f64::MIN));
         for k in 0..20_000 {
             let (x, y) = rim(std::f64::consts::TAU * f64::from(k) / 20_000.0);
@@ -913,12 +869,15 @@ mod tests {
                 x_px,
                 y_px,
                 weight: 1.0,
-                ray: pinhole.ray(x_px, y_px),
+                ray: ray_through(&camera, x_px, y_px),
             })
             .collect();
         assert!(points.len() > 100);
         let cone = fit_cone(&points, false, 1550.0).unwrap();
-        let fitted = pinhole.silhouette(&cone).unwrap();
+        let fitted: FittedCircle = camera
+            .sphere_silhouette(&cone.axis, cone.sin)
+            .unwrap()
+            .into();
         let off = |c: &FittedCircle| (c.x_px - truth.0).hypot(c.y_px - truth.1);
         assert!(off(&fitted) < 1e-3, "{fitted:?} against {truth:?}");
         assert!((fitted.radius_px - truth_radius).abs() < 1e-3, "{fitted:?}");

@@ -8,7 +8,7 @@
 use grabber::render::{BallTruth, FrameRequest, RenderError, Renderer, RendererCreateError};
 use grabber::render::{Scene, SceneSample};
 use nalgebra::{Isometry3, Rotation3, Translation3, UnitQuaternion, Vector3};
-use shared_types::camera::CameraIntrinsics;
+use shared_types::camera::{CameraIntrinsics, Silhouette};
 
 /// Radius of the simulated ball (m), the cell's default.
 pub const BALL_RADIUS_M: f64 = 0.0425;
@@ -77,68 +77,21 @@ impl std::str::FromStr for Condition {
     }
 }
 
-/// The sphere's silhouette in the image: an ellipse, in pixels.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Silhouette {
-    /// x of the ellipse's centre.
-    pub centre_x_px: f64,
-    /// y of the ellipse's centre.
-    pub centre_y_px: f64,
-    /// Mean of the two semi-axes.
-    pub radius_px: f64,
-    /// Half the ellipse's extent along x.
-    pub half_width_px: f64,
-    /// Half the ellipse's extent along y.
-    pub half_height_px: f64,
-}
-
 /// The silhouette of a sphere of radius `radius_m` centred at `centre_in_camera`, or `None`
-/// when the camera is inside it or it is not wholly in front of the camera.
-///
-/// The rays grazing the sphere form a cone about the direction of its centre `c`, of
-/// half-angle θ, `sin θ = R/|c|`, whose axis makes the angle φ with the optical axis,
-/// `cos φ = c_z/|c|`. The plane `z = 1` of normalised coordinates cuts it in an ellipse whose
-/// major axis points along `e = (c_x, c_y)/|(c_x, c_y)|`; with `D = cos²φ − sin²θ`, the rays at
-/// φ ± θ reach `tan(φ ± θ)`, so the centre lies at `ρ = sin φ·cos φ / D` along `e` and the
-/// semi-axes are `a = sin θ·cos θ / D` (along `e`) and `b = sin θ / √D` (across it). In pixels the
-/// axes are `a·(f_x·e_x, f_y·e_y)` and `b·(−f_x·e_y, f_y·e_x)`; the radius reported is the mean of
-/// their lengths (which a least-squares circle through the contour approaches, the ellipse being
-/// within (a − b)²/(8a) px of that circle's equal-area radius), exact for a circle.
+/// when the camera is inside it or it is not wholly in front of the camera: the cone of rays
+/// grazing it has the half-angle θ, `sin θ = R/|c|`, about the direction of its centre `c`
+/// ([`CameraIntrinsics::sphere_silhouette`]).
 pub fn silhouette(
     camera: &CameraIntrinsics,
     centre_in_camera: &Vector3<f64>,
     radius_m: f64,
 ) -> Option<Silhouette> {
     let distance = centre_in_camera.norm();
-    if !(distance > radius_m && centre_in_camera.z > 0.0) {
-        return None;
-    }
-    let sin_theta = radius_m / distance;
-    let cos_theta = (1.0 - sin_theta * sin_theta).sqrt();
-    let lateral = centre_in_camera.x.hypot(centre_in_camera.y);
-    let (sin_phi, cos_phi) = (lateral / distance, centre_in_camera.z / distance);
-    let d = cos_phi * cos_phi - sin_theta * sin_theta;
-    if d <= 0.0 {
-        return None;
-    }
-    let (ex, ey) = if lateral > 0.0 {
-        (centre_in_camera.x / lateral, centre_in_camera.y / lateral)
+    if distance > radius_m {
+        camera.sphere_silhouette(&(centre_in_camera / distance), radius_m / distance)
     } else {
-        (1.0, 0.0)
-    };
-    let rho = sin_phi * cos_phi / d;
-    let a = sin_theta * cos_theta / d;
-    let b = sin_theta / d.sqrt();
-    let (fx, fy) = (camera.focal_x_px, camera.focal_y_px);
-    let major = (a * fx * ex, a * fy * ey);
-    let minor = (-b * fx * ey, b * fy * ex);
-    Some(Silhouette {
-        centre_x_px: camera.principal_x_px + fx * rho * ex,
-        centre_y_px: camera.principal_y_px + fy * rho * ey,
-        radius_px: 0.5 * (major.0.hypot(major.1) + minor.0.hypot(minor.1)),
-        half_width_px: major.0.hypot(minor.0),
-        half_height_px: major.1.hypot(minor.1),
-    })
+        None
+    }
 }
 
 /// A ball's true place in a frame, averaged over the exposure, in pixels.
