@@ -825,11 +825,22 @@ impl Controller {
                     .planned_catch()
                     .filter(|plan| plan.end_secs - t <= self.config.commit_horizon_secs);
                 // So close, a detection missing for a frame or two already means the ball is
-                // out of the detector's reach, and every cycle of alignment counts.
-                let unseen = self
-                    .throw
-                    .last_detection_secs
-                    .is_none_or(|seen| t - seen > self.config.detection_fresh_secs);
+                // out of the detector's reach, and every cycle of alignment counts. But about a
+                // planned bounce the ball is expected out of view: until it is seen again after
+                // the bounce, it is out of reach only once it stays unseen for `ball_lost_secs`
+                // past the bounce. Committing at the bounce kept the plan made before it, and
+                // a bounce changes a catch point by centimetres.
+                let unseen = match (
+                    self.throw.last_detection_secs,
+                    self.throw.planned_bounce_secs,
+                ) {
+                    (Some(seen), Some(bounce)) if seen < bounce => {
+                        t - bounce > self.config.ball_lost_secs
+                    }
+                    (seen, _) => {
+                        seen.is_none_or(|seen| t - seen > self.config.detection_fresh_secs)
+                    }
+                };
                 // A rolling ball keeps to the path fitted on the floor, and the camera coming
                 // down to its safety height loses it from the narrow image some 0.5 s before
                 // the catch, before it levels and sees the ball coming again (V-D): its last

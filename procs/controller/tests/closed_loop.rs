@@ -595,6 +595,20 @@ fn a_bouncing_ball_unseen_about_its_bounce_is_still_caught() {
 }
 
 #[test]
+fn a_ball_unseen_about_its_bounce_is_caught_on_the_estimates_after_it() {
+    // Blind from 0.1 s before the bounce to 0.06 s after it, within the commit horizon of the
+    // catch 0.3 s after the bounce; the estimates converge until 0.1 s after the bounce, so
+    // the plan made before the blind spell is a centimetre and a half off. The arm must not
+    // commit to it while the ball is merely out of view about its bounce.
+    let mut throw = bouncing(START_NANOS + 100_000_000);
+    let bounce = throw.bounce_secs.expect("the throw bounces");
+    throw.blind_secs = Some((bounce - 0.1, bounce + 0.06));
+    throw.final_after_secs = bounce + 0.1;
+    let (outcome, run) = single(throw, Servo::Ideal, ready_pose());
+    assert_caught_in_view(&outcome, &run);
+}
+
+#[test]
 fn a_rolling_ball_meets_open_fingers_on_the_floor_with_the_camera_level() {
     let throw = rolling(START_NANOS + 100_000_000);
     // Waiting for a rolling ball, the camera looks down at the floor where it comes from.
