@@ -102,6 +102,25 @@ impl BallPredictor {
     }
 }
 
+/// Where the camera looks `since_bounce_secs` after a planned bounce: the window's mean until
+/// the bounce, then the ball itself, reached `return_secs` after it along a smoothstep, so that
+/// the look point and its velocity change without a jump. After the bounce the window's mean
+/// lags below the rising ball by the half of it still before the bounce, and the ball left the
+/// top of the image 0.07–0.1 s after it.
+pub fn look_after_bounce(
+    window: &PredictedBall,
+    ball: &PredictedBall,
+    since_bounce_secs: f64,
+    return_secs: f64,
+) -> PredictedBall {
+    let u = (since_bounce_secs / return_secs).clamp(0.0, 1.0);
+    let share = u * u * (3.0 - 2.0 * u);
+    PredictedBall {
+        position: window.position.lerp(&ball.position, share),
+        velocity: window.velocity.lerp(&ball.velocity, share),
+    }
+}
+
 /// Number of predictions [`WindowPredictor`] averages.
 pub const WINDOW_SAMPLES: usize = 9;
 
@@ -162,6 +181,41 @@ mod tests {
             ..FlightConfig::default()
         };
         BallisticModel::new(&config).unwrap()
+    }
+
+    #[test]
+    fn the_look_after_a_bounce_goes_from_the_window_to_the_ball_without_a_jump() {
+        let window = PredictedBall {
+            position: Vector3::new(2.0, 0.0, 0.2),
+            velocity: Vector3::new(-3.0, 0.0, 0.0),
+        };
+        let ball = PredictedBall {
+            position: Vector3::new(1.9, 0.1, 0.5),
+            velocity: Vector3::new(-3.5, 0.2, 2.5),
+        };
+        let at = |since: f64| look_after_bounce(&window, &ball, since, 0.05);
+        assert_eq!(at(-0.01), window);
+        assert_eq!(at(0.0), window);
+        assert_eq!(at(0.05), ball);
+        assert_eq!(at(0.2), ball);
+        // Halfway in time, halfway between (the smoothstep's symmetry).
+        assert_relative_eq!(
+            at(0.025).position,
+            (window.position + ball.position) / 2.0,
+            epsilon = 1e-12
+        );
+        // Continuous and monotone: each 1 ms moves the look point a little, always towards the
+        // ball, and its speed of change is zero at both ends.
+        let path = ball.position - window.position;
+        let mut previous = at(0.0).position;
+        for ms in 1..=50 {
+            let now = at(f64::from(ms) * 1e-3).position;
+            let step = (now - previous).dot(&path) / path.norm_squared();
+            assert!((0.0..=0.05).contains(&step), "{ms} ms: step {step}");
+            previous = now;
+        }
+        let first_step = (at(1e-3).position - window.position).norm() / path.norm();
+        assert!(first_step < 2e-3, "{first_step}");
     }
 
     #[test]

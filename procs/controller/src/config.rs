@@ -143,6 +143,13 @@ pub struct ControllerConfig {
     /// itself) to 138 at 0.08 and 147 at 0.13, and the median final catch point error from 6.6
     /// to 7.0 and 5.6 cm.
     pub bounce_look_half_window_secs: f64,
+    /// How long after a planned bounce the camera's look point takes to go from that window's
+    /// mean back to the ball itself (s; `ball::look_after_bounce`). 0.05: over 100 bouncing
+    /// throws in lockstep (`monocatch eval --class bouncing --throws 100`) the catches went
+    /// from 3 (the window's mean throughout) to 5, the median final catch point error from 6.0
+    /// to 5.8 cm; in throw 3 the rising ball stayed in the image until it grew too large for
+    /// the detector (85 px), where it had left the top of the image 0.07 s after the bounce.
+    pub bounce_look_return_secs: f64,
     /// Time the gripper takes to close (s).
     pub gripper_closing_secs: f64,
     /// Gap between the open fingers (m): the closing fingers narrow below the ball's diameter
@@ -209,6 +216,7 @@ impl Default for ControllerConfig {
             first_estimate_timeout_secs: 1.0,
             min_replan_horizon_secs: 0.03,
             bounce_look_half_window_secs: 0.13,
+            bounce_look_return_secs: 0.05,
             gripper_closing_secs: 0.05,
             gripper_opening_m: 0.14,
             grasp_offset_m: 0.12,
@@ -353,6 +361,7 @@ impl ControllerConfig {
                 "bounce_look_half_window_secs",
                 self.bounce_look_half_window_secs,
             ),
+            ("bounce_look_return_secs", self.bounce_look_return_secs),
         ];
         let finite = [
             (

@@ -38,7 +38,10 @@
 //! motion averaged over `±bounce_look_half_window_secs` ([`WindowPredictor`]), whose image
 //! turns over the window; a fresh detection's error is moved by the predicted offset from the
 //! ball to that mean. The ball may leave the image about the bounce, so there the lost-ball
-//! and estimate time-outs count from the bounce.
+//! and estimate time-outs count from the bounce. After the bounce the look point returns to the
+//! ball itself within `bounce_look_return_secs` ([`look_after_bounce`]), and until the ball is
+//! seen again after it, a ball out of view does not commit the arm to the plan made before the
+//! bounce.
 //!
 //! **A sequence of throws.** Once `Done`, or stopped for any reason but a requested one, the arm
 //! rests for `return_after_secs` (holding a caught ball), then [`Phase::Returning`] brings it back
@@ -75,7 +78,7 @@
 //! feed-forward: the joints are commanded within `joint_acceleration_share` of their limits and
 //! the track within `max_track_acceleration_mps2`, and a stop brakes at half of those.
 
-use crate::ball::{BallOrigin, BallPredictor, PredictedBall, WindowPredictor};
+use crate::ball::{BallOrigin, BallPredictor, PredictedBall, WindowPredictor, look_after_bounce};
 use crate::bearing::BearingTracker;
 use crate::config::{ControllerConfig, ControllerConfigError};
 use crate::limits::{CommandLimiter, JointCommand};
@@ -916,10 +919,15 @@ impl Controller {
                 let Some(ball) = self.predictor.predict(t) else {
                     return Vector3::zeros();
                 };
-                let look = self
-                    .throw
-                    .planned_bounce_secs
-                    .and_then(|_| self.bounce_look.predict(t));
+                let look = self.throw.planned_bounce_secs.and_then(|bounce| {
+                    let window = self.bounce_look.predict(t)?;
+                    Some(look_after_bounce(
+                        &window,
+                        &ball,
+                        t - bounce,
+                        self.config.bounce_look_return_secs,
+                    ))
+                });
                 rotation
                     * self.servo_rotation(
                         t,
