@@ -742,7 +742,13 @@ pub fn run_throw(
 /// - flying: a nominal lob (drag-free, from the middle of the thrower's release region to the
 ///   middle of the target box in the middle flight time) [`FIRST_SIGHT_S`] after release, so
 ///   the high releases rise through the image rather than out of it;
-/// - bouncing: the middle of its release heights, as it is thrown down towards the bounce;
+/// - bouncing: the middle of its release heights, as it is thrown down towards the bounce,
+///   from the top of its target box's heights: the catch after the bounce is down there, and
+///   from the default pose, 1.2 m up, the arm had to descend half a metre in the 0.2–0.4 s
+///   between the first estimate and the bounce, its joints' speed all going to translation
+///   while the rotation fell behind the ball. Over 100 bouncing throws in lockstep
+///   (`monocatch eval --class bouncing --throws 100`) the camera waiting at 1.2 m caught none,
+///   at this height (0.8 m) 3, and the median final catch point error went from 6.6 to 5.9 cm;
 /// - rolling: the floor where it is released, from [`ROLLING_WATCH_HEIGHT_M`] above the goal
 ///   line. The catch (V-D) has the camera a few centimetres off the floor with a level axis:
 ///   from the default pose, 1.2 m up, that is more than 2 s of travel at the controller's
@@ -781,6 +787,9 @@ pub(super) fn watch_pose(
         ThrowClass::Bouncing | ThrowClass::Rolling => release,
     };
     let mut camera = robot.world_from_camera(default_joints).translation.vector;
+    if class == ThrowClass::Bouncing {
+        camera.z = scenario.bouncing.target.z_m.max;
+    }
     if class == ThrowClass::Rolling {
         camera.x = scenario.rolling.goal_line_x_m;
         camera.z = scenario.floor_height_m + ROLLING_WATCH_HEIGHT_M;
@@ -995,32 +1004,65 @@ mod tests {
         (scenario, ready, throws)
     }
 
+    /// Frames of the first 0.2 s after release with the whole ball inside the image of a camera
+    /// held still in the `ready` pose.
+    fn first_frames_in_view(
+        scenario: &Scenario,
+        ready: &JointVector,
+        throw: &world::Throw,
+    ) -> usize {
+        let world_from_camera = SmartSixOnTrack::default().world_from_camera(ready);
+        let camera = LockstepConfig::new(Implementation::Paper).camera;
+        (0..FIRST_FRAMES)
+            .filter(|frame| {
+                let time_s = throw.trajectory.start_s() + *frame as f64 / 140.0;
+                let ball = throw.trajectory.sample(time_s).expect("the ball");
+                let in_camera = world_from_camera
+                    .inverse_transform_point(&Point3::from(ball.position_in_world));
+                let radius_px = camera.focal_x_px * scenario.ball.radius_m.mean / in_camera.z;
+                let inside =
+                    |at: f64, size: u32| at >= radius_px && at <= f64::from(size) - radius_px;
+                camera
+                    .project(&in_camera)
+                    .is_some_and(|c| inside(c.x, camera.width_px) && inside(c.y, camera.height_px))
+            })
+            .count()
+    }
+
+    const FIRST_FRAMES: usize = 28;
+
     #[test]
     fn from_the_flying_ready_pose_every_flying_throw_is_in_view_for_most_of_its_first_frames() {
         let (scenario, ready, flying) = ready_pose_and_throws(ThrowClass::Flying);
-        let world_from_camera = SmartSixOnTrack::default().world_from_camera(&ready);
-        let camera = LockstepConfig::new(Implementation::Paper).camera;
         for throw in flying {
-            // Frames of the first 0.2 s with the whole ball inside the image.
-            let in_view = (0..28)
-                .filter(|frame| {
-                    let time_s = throw.trajectory.start_s() + *frame as f64 / 140.0;
-                    let ball = throw.trajectory.sample(time_s).expect("the ball");
-                    let in_camera = world_from_camera
-                        .inverse_transform_point(&Point3::from(ball.position_in_world));
-                    let radius_px = camera.focal_x_px * scenario.ball.radius_m.mean / in_camera.z;
-                    let inside =
-                        |at: f64, size: u32| at >= radius_px && at <= f64::from(size) - radius_px;
-                    camera.project(&in_camera).is_some_and(|c| {
-                        inside(c.x, camera.width_px) && inside(c.y, camera.height_px)
-                    })
-                })
-                .count();
+            let in_view = first_frames_in_view(&scenario, &ready, &throw);
             // Aimed at 1.6 m, the middle of both airborne kinds' releases, throws 20 and 25
             // were in view for 4 and 5 frames in all.
             assert!(
                 in_view >= 20,
-                "throw {}: {in_view} of its first 28 frames in view",
+                "throw {}: {in_view} of its first {FIRST_FRAMES} frames in view",
+                throw.index
+            );
+        }
+    }
+
+    #[test]
+    fn from_the_lowered_bouncing_ready_pose_every_bouncing_throw_is_in_view_for_its_first_frames() {
+        let (scenario, ready, bouncing) = ready_pose_and_throws(ThrowClass::Bouncing);
+        let camera_height_m = SmartSixOnTrack::default()
+            .world_from_camera(&ready)
+            .translation
+            .vector
+            .z;
+        assert!(
+            (camera_height_m - scenario.bouncing.target.z_m.max).abs() < 1e-3,
+            "the camera waits at {camera_height_m} m"
+        );
+        for throw in bouncing {
+            let in_view = first_frames_in_view(&scenario, &ready, &throw);
+            assert!(
+                in_view >= 20,
+                "throw {}: {in_view} of its first {FIRST_FRAMES} frames in view",
                 throw.index
             );
         }
