@@ -247,11 +247,14 @@ const RETURN_GAIN_PER_S: f64 = 20.0;
 /// Fraction of each axis' acceleration limit the return plans with, so its braking stays
 /// inside the limiter's.
 const RETURN_ACCELERATION_SHARE: f64 = 0.5;
-/// Fraction of each axis' acceleration limit a stop decelerates at. Braking at the full limit
-/// leaves the C4G's servo, which saturates at the same limit and has no acceleration
-/// feed-forward, behind its target until the following-error check drives the arm off (the
-/// slow track first: about `a/ω²` = 14 mm of a 20 mm window at 2 m/s²).
-const STOP_ACCELERATION_SHARE: f64 = 0.5;
+/// Fraction of each axis' acceleration limit the arm changes speed at once nothing is urgent:
+/// in a stop, in the follow-through after the catch time and in coming to rest after it.
+/// Commanding the full limit leaves the C4G's servo, which saturates at the same limit and has
+/// no acceleration feed-forward, behind its target with no headroom to catch up, until the
+/// following-error check drives the arm off: the slow track braking (about `a/ω²` = 14 mm of a
+/// 20 mm window at 2 m/s²), or a wrist the approach left lagging at full acceleration and the
+/// follow-through kept there.
+const SETTLING_ACCELERATION_SHARE: f64 = 0.5;
 /// Distance to the ready pose (rad, track m) and speed below which the return is complete.
 const READY_TOLERANCE: f64 = 1e-3;
 
@@ -405,12 +408,12 @@ impl Controller {
     }
 
     /// The velocities one cycle closer to rest, each axis decelerating at
-    /// `STOP_ACCELERATION_SHARE` of its limit (the limiter still brakes harder before a position
-    /// limit).
+    /// `SETTLING_ACCELERATION_SHARE` of its limit (the limiter still brakes harder before a
+    /// position limit).
     fn braking_velocities(&self, velocities: &JointVector) -> JointVector {
         let acceleration = self.robot.acceleration_max();
         JointVector::from_fn(|i, _| {
-            let step = STOP_ACCELERATION_SHARE * acceleration[i] * self.config.cycle_secs;
+            let step = SETTLING_ACCELERATION_SHARE * acceleration[i] * self.config.cycle_secs;
             velocities[i] - velocities[i].clamp(-step, step)
         })
     }
@@ -447,7 +450,7 @@ impl Controller {
             self.ingest_estimate(t, estimate);
         }
         self.advance_phase(t);
-        // At rest in Idle and Done, decelerating in Stopping: no servo, no null-space motion.
+        // At rest in Idle, decelerating in Stopping and Done: no servo, no null-space motion.
         let desired = if matches!(
             self.phase,
             Phase::Idle | Phase::Done | Phase::Stopping(_) | Phase::Returning
@@ -498,14 +501,19 @@ impl Controller {
                 let towards = self.return_velocities(&previous.positions);
                 self.limiter.limit(&previous, &towards)
             }
-            None if matches!(self.phase, Phase::Stopping(_)) => {
+            None if matches!(self.phase, Phase::Stopping(_) | Phase::Done) => {
                 let slower = self.braking_velocities(&previous.velocities);
                 self.limiter.limit(&previous, &slower)
             }
             None => self.limiter.limit(&previous, &JointVector::zeros()),
             Some((twist, secondary)) => {
                 // Eq. 24 solved within this cycle's joint windows (see `saturation`).
-                let window = self.limiter.window(&previous);
+                let share = if self.phase == Phase::FollowThrough {
+                    SETTLING_ACCELERATION_SHARE
+                } else {
+                    1.0
+                };
+                let window = self.limiter.window(&previous, share);
                 let jacobian = self.robot.camera_jacobian(&previous.positions);
                 // A catch off the floor needs the rotation more (config docs).
                 let mut tuning = self.resolution;

@@ -101,7 +101,7 @@ impl CommandLimiter {
         }
         let target = desired * speed_scale;
         // 2–3. Per-axis window of the next velocity: acceleration, speed and braking bounds.
-        let window = self.window(previous);
+        let window = self.window(previous, 1.0);
         let (low, high) = (window.low, window.high);
         // Arm joints: the largest common r ∈ [0, 1] with previous + r·(target − previous) inside
         // every window, so the arm's (and the camera's) direction of change is kept. The track
@@ -125,26 +125,34 @@ impl CommandLimiter {
     }
 
     /// The window `[low, high]` of next velocities that respect every limit from `previous`
-    /// (steps 2–3 of the module docs). On an axis where rounding left no feasible velocity the
-    /// window is the single velocity that decelerates towards rest as hard as allowed.
-    pub fn window(&self, previous: &JointCommand) -> VelocityWindow {
+    /// (steps 2–3 of the module docs), the change of velocity within `acceleration_share` (at
+    /// most 1) of each axis' acceleration limit. The braking bounds keep the full limit, so an
+    /// axis is never trapped before its position limit; on an axis where they (or rounding)
+    /// leave no feasible velocity the window is the single velocity that decelerates towards
+    /// rest as hard as allowed.
+    pub fn window(&self, previous: &JointCommand, acceleration_share: f64) -> VelocityWindow {
+        let share = acceleration_share.clamp(0.0, 1.0);
         let mut low = JointVector::zeros();
         let mut high = JointVector::zeros();
         for i in 0..AXES {
-            let step = self.acceleration_max[i] * self.cycle_secs;
+            let from = previous.velocities[i];
+            let full_step = self.acceleration_max[i] * self.cycle_secs;
             let up = self.braking_speed(i, self.max[i] - previous.positions[i]);
             let down = self.braking_speed(i, previous.positions[i] - self.min[i]);
-            low[i] = (previous.velocities[i] - step)
-                .max(-self.velocity_max[i])
-                .max(-down);
-            high[i] = (previous.velocities[i] + step)
-                .min(self.velocity_max[i])
-                .min(up);
-            if low[i] > high[i] {
-                let from = previous.velocities[i];
-                let rest = 0.0_f64.max(from - step).min(from + step);
-                (low[i], high[i]) = (rest, rest);
+            let bounds = |step: f64| {
+                let low = (from - step).max(-self.velocity_max[i]).max(-down);
+                let high = (from + step).min(self.velocity_max[i]).min(up);
+                (low, high)
+            };
+            let (mut lo, mut hi) = bounds(share * full_step);
+            if lo > hi {
+                (lo, hi) = bounds(full_step);
             }
+            if lo > hi {
+                let rest = 0.0_f64.max(from - full_step).min(from + full_step);
+                (lo, hi) = (rest, rest);
+            }
+            (low[i], high[i]) = (lo, hi);
         }
         VelocityWindow { low, high }
     }
@@ -230,6 +238,50 @@ mod tests {
         assert!(command.velocities[0].abs() < 1e-9);
         assert!(max[0] - command.positions[0] < 0.01);
         assert!(max[6] - command.positions[6] < 0.01);
+    }
+
+    #[test]
+    fn a_share_of_the_acceleration_changes_speed_by_that_share_yet_brakes_fully_at_a_limit() {
+        let (robot, limiter) = sut();
+        let amax = robot.acceleration_max();
+        let dt = limiter.cycle_secs();
+        // Far from every limit the window is the share of one cycle's acceleration either side.
+        let cruising = JointCommand {
+            positions: JointVector::from([0.0, 0.3, -1.2, 0.0, 0.5, 0.0, 0.0]),
+            velocities: JointVector::from([0.5, -0.3, 0.2, 1.0, -0.5, 0.4, 0.1]),
+        };
+        let window = limiter.window(&cruising, 0.5);
+        for i in 0..AXES {
+            let half_step = 0.5 * amax[i] * dt;
+            assert_relative_eq!(window.high[i] - cruising.velocities[i], half_step);
+            assert_relative_eq!(cruising.velocities[i] - window.low[i], half_step);
+        }
+        // Axis 1 at full speed 0.5 rad short of its upper limit: at half its acceleration it
+        // would need 0.85 rad to stop, at the full limit 0.43. Pushed on, it stops in range,
+        // braking harder than the share where it must.
+        let vmax = robot.velocity_max();
+        let max = robot.position_max();
+        let mut command = JointCommand {
+            positions: JointVector::from([max[0] - 0.5, 0.3, -1.2, 0.0, 0.5, 0.0, 0.0]),
+            velocities: JointVector::from([vmax[0], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]),
+        };
+        let push = JointVector::from([10.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        let mut hardest_braking = 0.0_f64;
+        for _ in 0..1000 {
+            let window = limiter.window(&command, 0.5);
+            let next = limiter.command_within(&command, &window, &push);
+            assert!(robot.check_positions(&next.positions).is_ok());
+            hardest_braking =
+                hardest_braking.max((command.velocities[0] - next.velocities[0]) / dt);
+            command = next;
+        }
+        assert!(command.velocities[0].abs() < 1e-9);
+        assert!(max[0] - command.positions[0] < 0.01);
+        assert!(hardest_braking > 0.9 * amax[0], "{hardest_braking}");
+        assert!(
+            hardest_braking <= amax[0] * (1.0 + 1e-9),
+            "{hardest_braking}"
+        );
     }
 
     #[test]

@@ -1149,6 +1149,31 @@ mod tests {
     }
 
     #[test]
+    fn the_follow_through_after_a_missed_bouncing_throw_keeps_the_arm_on_the_c4g() {
+        // Bouncing throw 243 of the default scenario is missed with the wrist near its
+        // singularity, axes 4 and 6 counter-rotating at 5 rad/s: a follow-through at the full
+        // acceleration limit left axis 4 0.6456 gear rotations behind its target, over the
+        // emulated C4G's 0.6446, and it drove the arm off 1.18 s after the release.
+        let scenario = Scenario::default();
+        let index = 243;
+        let throw = world::ThrowGenerator::new(scenario.clone())
+            .expect("the scenario")
+            .throw(index)
+            .expect("the throw");
+        assert_eq!(throw.class, ThrowClass::Bouncing);
+        let record = run_throw(
+            &scenario,
+            index,
+            &LockstepConfig::new(Implementation::Paper),
+        )
+        .expect("the throw");
+        // The throw this test is about: one the arm did not catch, so it followed through
+        // with the wrist spinning.
+        assert_ne!(record.outcome, "caught", "{record:?}");
+        assert_eq!(record.drive_offs, Some(Vec::new()), "{record:?}");
+    }
+
+    #[test]
     fn a_lockstep_throw_is_seen_judged_by_the_cell_and_reproducible_bit_for_bit() {
         let scenario = Scenario::default();
         let index = first_of(&scenario, ThrowClass::Flying);
