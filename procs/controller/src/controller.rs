@@ -18,17 +18,20 @@
 //! on the palm and the fingers finish closing around it.
 //!
 //! **A catch after a bounce.** Up to the bounce the rotation keeps the falling ball in the image,
-//! so when the ball lands the camera looks steeply down and still turns down at its angular
-//! limit (41° and 4 rad/s in the closed-loop test), while the tangent of the rising ball at the
-//! catch, V-E's axis, is shallow (17°): no wrist reverses that in the 0.3 s left, and with the
-//! path still moving at 1.3 m/s the arm saturated and the grasp centre missed by 9 cm. So for a
-//! bouncing ball the axis faces the bounce point instead — the chord of the rising arc, about
-//! the direction the camera already looks in at the bounce, along which the ball then comes at
-//! it (22° off the tangent in the test) — and the path comes to rest at the catch pose by the
-//! bounce, leaving the arm's accelerations to the last alignment; after the bounce it comes to
-//! rest by the catch time. The gripper then meets the ball at rest: no follow-through. The
-//! estimator's catch selection judges a catch after a bounce by the same plan, with the same
-//! bounce ([`shared_types::flight::BallisticModel::bounce_before`]).
+//! so when the ball lands the camera looks down while the tangent of the rising ball at the
+//! catch, V-E's axis, is shallow, and with the path still moving the arm saturated and the grasp
+//! centre missed. So for a bouncing ball the path comes to rest at the catch pose by the bounce,
+//! leaving the arm's accelerations to the last alignment; after the bounce it comes to rest by
+//! the catch time. The gripper then meets the ball at rest: no follow-through. Its axis is the
+//! tangent. It faced the bounce point instead, the chord of the rising arc, about the direction
+//! the camera already looks in at the bounce, while the camera waited above the target box and
+//! no wrist turned to the tangent in time; from the lowered ready pose for bouncing throws it
+//! does, and a ball arriving along the chord, 15–40° off the tangent, slid sideways off the
+//! pads: over the first 100 bouncing throws of the default scenario (`monocatch eval --class
+//! bouncing --throws 100`) the tangent catches 13, the chord 5. The estimator's catch selection
+//! judges a catch after a bounce by the same rest and the same bounce
+//! ([`shared_types::flight::BallisticModel::bounce_before`]), facing the bounce point (its
+//! module docs).
 //!
 //! **Seeing the ball after its bounce.** The estimate after the bounce needs the ball in the
 //! image, but at the bounce the ball's image reverses within a frame, from falling at the
@@ -728,12 +731,9 @@ impl Controller {
                 .try_normalize(1e-6)
                 .unwrap_or_else(Vector3::x);
             match bounce {
-                // Facing the bounce point, at rest there by the bounce (module docs); once the
-                // bounce is too close to plan for, at rest by the catch.
+                // At rest at the catch pose by the bounce (module docs); once the bounce is too
+                // close to plan for, at rest by the catch.
                 Some(bounce) => {
-                    let axis = (bounce.point - catch_point)
-                        .try_normalize(1e-6)
-                        .unwrap_or(tangent);
                     let bounce_secs = end_secs - bounce.before_secs;
                     let arrival = if bounce_secs - t >= self.config.min_replan_horizon_secs {
                         bounce_secs
@@ -741,8 +741,8 @@ impl Controller {
                         end_secs
                     };
                     (
-                        axis,
-                        catch_point - axis * self.config.grasp_offset_m,
+                        tangent,
+                        catch_point - tangent * self.config.grasp_offset_m,
                         Vector3::zeros(),
                         arrival,
                     )

@@ -219,6 +219,8 @@ struct CatchOutcome {
     /// Camera height (m) and the vertical component of its optical axis.
     camera_height_m: f64,
     optical_axis_z: f64,
+    /// Angle between the optical axis and the direction the ball comes from (degrees).
+    axis_off_path_deg: f64,
     /// How far in front of the camera the ball was when the closing fingers' gap narrowed to
     /// its diameter (m).
     ball_depth_at_narrowing_m: Option<f64>,
@@ -419,17 +421,15 @@ fn run(throws: &[Throw], servo: Servo, start: JointVector, end_nanos: u64) -> Ru
                 let axis = pose.rotation * Vector3::z();
                 let grasp = pose.translation.vector + axis * GRASP_OFFSET_M;
                 let since = (now - throw.start_nanos) as f64 * 1e-9;
-                let ball = model
-                    .state_at(&throw.launch, since)
-                    .unwrap()
-                    .position
-                    .coords;
+                let state = model.state_at(&throw.launch, since).unwrap();
+                let ball = state.position.coords;
                 let miss = grasp - ball;
                 catches[index] = Some(CatchOutcome {
                     miss_m: miss.norm(),
                     horizontal_miss_m: miss.xy().norm(),
                     camera_height_m: pose.translation.vector.z,
                     optical_axis_z: axis.z,
+                    axis_off_path_deg: axis.angle(&-state.velocity).to_degrees(),
                     // Filled in at the end: the gap narrows about when the catch is judged.
                     ball_depth_at_narrowing_m: None,
                     frames_out_of_view: out_of_view[index].0,
@@ -564,6 +564,13 @@ fn a_bouncing_throw_is_caught_after_its_bounce() {
         ready_pose(),
     );
     assert_caught_in_view(&outcome, &run);
+    // The rising ball meets the gripper along its axis, the tangent (13° in this test), not
+    // 28° off it, as along the chord to the bounce point, sliding sideways off the pads.
+    assert!(
+        outcome.axis_off_path_deg < 20.0,
+        "the ball comes {:.1}° off the gripper's axis",
+        outcome.axis_off_path_deg
+    );
     assert_back_at_rest_and_ready(&run);
 }
 

@@ -17,11 +17,14 @@
 //! `t̄× = t×·√(‖p̈_c,d‖/a_max)`; if `‖v×‖ > v_max` the arrival velocity becomes
 //! `v̄× = v_max·v×/‖v×‖` and the time is scaled likewise, `t̄× = t×·‖v×‖/v_max`.
 //!
-//! **A catch after a bounce.** The controller meets a bounced ball with the gripper facing the
-//! bounce point, the chord of the rising arc, and the camera at rest at its catch pose by the
-//! bounce (its module docs). A candidate after a bounce of the path is judged so too: its
-//! approach axis points at the bounce point ([`BallisticModel::bounce_before`], which the
-//! controller uses as well), and its cubic brings the camera to rest there by the bounce. Judged
+//! **A catch after a bounce.** The controller meets a bounced ball with the camera at rest at
+//! its catch pose by the bounce (its module docs). A candidate after a bounce of the path is
+//! judged so too: its cubic brings the camera to rest there by the bounce
+//! ([`BallisticModel::bounce_before`], which the controller uses as well), its approach axis
+//! pointing at the bounce point, the chord of the rising arc, near where the camera looks at the
+//! bounce. The controller turns the gripper to the tangent in the last stretch; with candidates
+//! judged facing the tangent too, 8 of the first 100 bouncing throws were caught (`monocatch
+//! eval --class bouncing --throws 100`), against 13 judged facing the chord. Judged
 //! by the catch time and the tangent instead, the chosen catch was one the arm could not reach
 //! as planned: over the first 30 bouncing throws of the default scenario (`monocatch eval
 //! --class bouncing --throws 30`) the median final catch point error went from 9.3 to 7.8 cm
