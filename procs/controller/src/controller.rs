@@ -79,7 +79,8 @@
 //!
 //! **Margins for the C4G's servo**, which saturates at the axes' limits and has no acceleration
 //! feed-forward: the joints are commanded within `joint_acceleration_share` of their limits and
-//! the track within `max_track_acceleration_mps2`, and a stop brakes at half of those.
+//! the track within `max_track_acceleration_mps2`, and a stop, the follow-through and the rest
+//! after it change speed at half of those (`SETTLING_ACCELERATION_SHARE`).
 
 use crate::ball::{BallOrigin, BallPredictor, PredictedBall, WindowPredictor, look_after_bounce};
 use crate::bearing::BearingTracker;
